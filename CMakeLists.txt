@@ -1,0 +1,47 @@
+cmake_minimum_required(VERSION 3.25)
+project(scanrig VERSION 0.1.0 LANGUAGES CXX)
+
+# C++23 for std::expected (g++ 12 ships it); everything else is C++20.
+set(CMAKE_CXX_STANDARD 23)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "" FORCE)
+endif()
+
+option(SCANRIG_WERROR "Treat warnings as errors" ON)
+option(SCANRIG_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(SCANRIG_BUILD_TESTS "Build the tests" ON)
+option(SCANRIG_BUILD_BENCH "Build the benchmarks" ON)
+
+add_library(scanrig_warnings INTERFACE)
+target_compile_options(scanrig_warnings INTERFACE -Wall -Wextra -Wshadow -Wnon-virtual-dtor
+                       $<$<BOOL:${SCANRIG_WERROR}>:-Werror>)
+if(SCANRIG_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+find_package(PkgConfig REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
+find_package(Eigen3 REQUIRED NO_MODULE)
+find_package(nlohmann_json REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(Threads REQUIRED)
+pkg_check_modules(TOMLPP REQUIRED IMPORTED_TARGET tomlplusplus)
+
+# Include paths are rooted at the top so code says #include "core/ptx.hpp".
+add_subdirectory(core)
+add_subdirectory(config)
+add_subdirectory(simulators)
+add_subdirectory(tools)
+
+if(SCANRIG_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  add_subdirectory(tests)
+endif()
+if(SCANRIG_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()

@@ -1,0 +1,77 @@
+// Camera models. Frames: X_camera = R * X_laser + t (camera_from_laser), with
+// the camera looking down +z, x to the right and y down (OpenCV). Pixel
+// coordinates put the centre of pixel (i, j) at (i, j).
+#pragma once
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <array>
+#include <optional>
+
+namespace scanrig {
+
+// OpenCV's pinhole + Brown distortion (k1 k2 p1 p2 k3), the convention of
+// camera.yml and of the ground truth.
+struct OpenCvCamera {
+  int width = 0;
+  int height = 0;
+  Eigen::Matrix3d K = Eigen::Matrix3d::Identity();
+  std::array<double, 5> dist{0, 0, 0, 0, 0};
+  Eigen::Matrix3d R = Eigen::Matrix3d::Identity();  // camera_from_laser rotation
+  Eigen::Vector3d t = Eigen::Vector3d::Zero();      // metres
+
+  Eigen::Vector3d to_camera(const Eigen::Vector3d& x_laser) const { return R * x_laser + t; }
+  // Normalised ideal coordinates -> normalised distorted coordinates.
+  Eigen::Vector2d distort(const Eigen::Vector2d& xn) const;
+  // Pixel -> normalised ideal coordinates (iterative inverse of distort).
+  Eigen::Vector2d undistort_pixel(const Eigen::Vector2d& px) const;
+  // Laser point -> pixel; nullopt when the point is not in front of the camera.
+  std::optional<Eigen::Vector2d> project(const Eigen::Vector3d& x_laser) const;
+  Eigen::Vector3d centre_laser() const { return -R.transpose() * t; }
+};
+
+// Tsai (1987) with dx = dy = 1 pixel: the paper's 11 parameters.
+// Undistorted sensor coords Xu = f x/z, Yu = f y/z; Xu = Xd (1 + kappa1 rd^2);
+// pixels Xf = sx Xd + cx, Yf = Yd + cy.
+struct TsaiCamera {
+  int width = 0;
+  int height = 0;
+  double f = 1000;    // pixels
+  double kappa1 = 0;  // 1/pixel^2
+  double cx = 0, cy = 0;
+  double sx = 1;
+  Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
+  Eigen::Vector3d T = Eigen::Vector3d::Zero();
+
+  // Undistorted sensor radius -> distorted radius; nullopt beyond the fold of
+  // the cubic (no real image point), which happens only for kappa1 < 0.
+  std::optional<double> distorted_radius(double ru) const;
+  std::optional<Eigen::Vector2d> project(const Eigen::Vector3d& x_laser) const;
+  // Pixel -> undistorted sensor coordinates (closed form in Tsai's model).
+  Eigen::Vector2d undistorted_sensor(const Eigen::Vector2d& px) const;
+};
+
+struct OpenCvExport {
+  OpenCvCamera camera;
+  double max_residual_px = 0;  // over a dense grid covering the image
+  double rms_residual_px = 0;
+};
+
+// Fit OpenCV's k1, k2, k3 (p1 = p2 = 0) to Tsai's radial model so that the
+// two projections agree over the whole image; reports the residual.
+OpenCvExport to_opencv(const TsaiCamera& tsai);
+
+// The rig's nominal geometry: the camera on the scanner head.
+// pan_deg: head angle, clockwise from the laser +x axis seen from above (z up).
+// The head frame at pan p: forward (cos p, -sin p, 0), right (-sin p, -cos p, 0), up z.
+struct CameraMount {
+  Eigen::Vector3d offset_m{0, 0, 0};  // camera centre: forward, right, up in the head frame
+  double yaw_deg = 0;                 // + turns the optical axis to the right
+  double pitch_deg = 0;               // + tilts it up
+  double roll_deg = 0;                // about the optical axis (90 = camera on its side)
+};
+
+// camera_from_laser for a camera on the head at pan_deg.
+Eigen::Isometry3d camera_from_laser(double pan_deg, const CameraMount& mount);
+
+}  // namespace scanrig

@@ -1,0 +1,89 @@
+// The station simulator: one scanner position in a procedural world, a laser
+// scan as an LMS-Z210 would take it, and one photo per pan position from a
+// camera on the head, with the ground truth of every photo and scan cell.
+#pragma once
+
+#include <cstdint>
+#include <opencv2/core.hpp>
+#include <string>
+#include <vector>
+
+#include "config/rig_config.hpp"
+#include "core/camera.hpp"
+#include "core/error.hpp"
+#include "core/scan.hpp"
+#include "simulators/scene.hpp"
+#include "simulators/worlds.hpp"
+
+namespace scanrig::sim {
+
+enum class MountKind {
+  kLandscape,  // 1536 x 1024
+  kPortrait,   // 1024 x 1536, upright (the paper's photos)
+  kSideways,   // 1536 x 1024 with the camera on its side: content turned 90 degrees
+};
+
+struct LaserOptions {
+  double range_noise_m = 0.025;  // LMS-Z210 class: about 25 mm
+  double speckle = 0.07;         // multiplicative, log-normal sigma
+  double max_range_m = 300;
+  double dropout = 0.002;  // random lost returns
+  bool noise = true;       // false: exact ranges and amplitudes (tests)
+  int subbeams = 2;        // footprint sampling per axis for the amplitude
+};
+
+struct PhotoEffects {
+  double gain = 1;                   // exposure relative to the reference
+  cv::Vec3d white_balance{1, 1, 1};  // per channel (R, G, B)
+  double vignetting = 0.3;           // brightness lost in the corners
+  double read_noise = 1.2;           // 8-bit levels
+  double shot_noise = 0.08;          // 8-bit levels per level
+  double blur_sigma_px = 0.6;
+  int jpeg_quality = 90;  // 0: no compression loss
+  uint32_t seed = 1;
+};
+
+PhotoEffects clean_effects();  // none of the above: for geometry tests
+
+// Reference tone curve from linear radiance to 8-bit sRGB-like values.
+uint8_t tone(float linear);
+
+struct LaserTruth {
+  cv::Mat_<cv::Vec3b> colour;  // BGR, the surface's reference colour; black where no return
+};
+
+Scan simulate_scan(const Scene& scene, const ScannerConfig& scanner, const LaserOptions& options,
+                   uint32_t seed, LaserTruth* truth = nullptr, int threads = 0);
+
+cv::Mat render_photo(const Scene& scene, const OpenCvCamera& camera, const PhotoEffects& effects,
+                     int threads = 0);
+
+struct StationOptions {
+  uint32_t seed = 1;
+  int photos = 12;
+  SceneKind scene = SceneKind::kLaboratory;
+  MountKind mount = MountKind::kLandscape;
+  ScannerConfig scanner;
+  LaserOptions laser;
+  int threads = 0;            // 0: all cores
+  bool render_photos = true;  // false: cameras and truth only (fast geometry tests)
+};
+
+struct Shot {
+  cv::Mat image;  // BGR
+  double pan_deg = 0;
+  double time_s = 0;
+  OpenCvCamera truth;
+};
+
+struct Station {
+  RigConfig nominal;  // what rig.toml says
+  Scan scan;
+  cv::Mat truth_texture;
+  std::vector<Shot> shots;
+};
+
+Station simulate_station(const StationOptions& options);
+Result<void> write_station(const Station& station, const std::string& dir);
+
+}  // namespace scanrig::sim

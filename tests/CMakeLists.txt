@@ -1,0 +1,27 @@
+include(GoogleTest)
+
+# One executable per folder, mirroring the source tree.
+function(scanrig_test name)
+  cmake_parse_arguments(T "" "LABEL" "SOURCES;LIBS" ${ARGN})
+  add_executable(${name} ${T_SOURCES})
+  target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest GTest::gtest_main scanrig_warnings)
+  target_compile_definitions(${name} PRIVATE
+    SCANRIG_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  gtest_discover_tests(${name} PROPERTIES LABELS ${T_LABEL} DISCOVERY_TIMEOUT 60)
+endfunction()
+
+scanrig_test(core_tests LABEL unit
+  SOURCES core/test_camera.cpp core/test_ptx.cpp core/test_camera_io.cpp core/test_scan.cpp
+  LIBS scanrig_core)
+scanrig_test(config_tests LABEL unit
+  SOURCES config/test_rig_config.cpp
+  LIBS scanrig_config)
+scanrig_test(simulator_tests LABEL unit
+  SOURCES simulators/test_world.cpp simulators/test_station.cpp
+  LIBS scanrig_sim)
+scanrig_test(tools_tests LABEL functional
+  SOURCES tools/test_cli.cpp
+  LIBS scanrig_tools scanrig_sim)
+target_compile_definitions(tools_tests PRIVATE
+  SCANRIG_BIN="$<TARGET_FILE:scanrig>" SCANRIG_SIM_BIN="$<TARGET_FILE:scanrig-sim>")
+add_dependencies(tools_tests scanrig scanrig-sim)

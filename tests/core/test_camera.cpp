@@ -1,0 +1,154 @@
+#include <gtest/gtest.h>
+
+#include <Eigen/Core>
+#include <numbers>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/core/eigen.hpp>
+#include <random>
+
+#include "core/camera.hpp"
+
+namespace scanrig {
+namespace {
+
+TsaiCamera random_tsai(std::mt19937& g, int w, int h) {
+  std::uniform_real_distribution<double> U(-1, 1);
+  TsaiCamera t;
+  t.width = w;
+  t.height = h;
+  t.f = 1400 * (1 + 0.2 * U(g));
+  // kappa1 in 1/px^2, as kappa1 * r^2 at the corners: barrel (> 0 in Tsai's
+  // sign) up to 12%, pincushion to 4%, the range of real zoom lenses.
+  const double r2 = 0.25 * (w * w + h * h);
+  t.kappa1 = (0.04 + 0.08 * U(g)) / r2;
+  t.cx = w / 2.0 + 30 * U(g);
+  t.cy = h / 2.0 + 30 * U(g);
+  t.sx = 1 + 0.01 * U(g);
+  t.R = Eigen::AngleAxisd(U(g) * 3, Eigen::Vector3d(U(g), U(g), U(g)).normalized())
+            .toRotationMatrix();
+  t.T = Eigen::Vector3d(U(g), U(g), U(g)) * 0.3;
+  return t;
+}
+
+TEST(TsaiExport, OpenCvReproducesTsaiOverTheWholeImage) {
+  std::mt19937 g(11);
+  for (int trial = 0; trial < 40; ++trial) {
+    const bool portrait = trial % 2;
+    const TsaiCamera ts = random_tsai(g, portrait ? 1024 : 1536, portrait ? 1536 : 1024);
+    const OpenCvExport ex = to_opencv(ts);
+    EXPECT_LE(ex.max_residual_px, 0.05) << "trial " << trial << " kappa1 " << ts.kappa1;
+    // Independently of the export's own measure: project a dense grid of
+    // laser points through both models, via cv::projectPoints for OpenCV.
+    std::vector<cv::Point3d> pts;
+    std::vector<Eigen::Vector2d> expect;
+    for (int j = 0; j <= 30; ++j)
+      for (int i = 0; i <= 30; ++i) {
+        const Eigen::Vector2d px(i * (ts.width - 1) / 30.0, j * (ts.height - 1) / 30.0);
+        const Eigen::Vector2d xu = ts.undistorted_sensor(px);
+        const double depth = 2 + (i + j) % 7;
+        const Eigen::Vector3d xc(xu.x() / ts.f * depth, xu.y() / ts.f * depth, depth);
+        const Eigen::Vector3d xl = ts.R.transpose() * (xc - ts.T);
+        const auto p = ts.project(xl);
+        ASSERT_TRUE(p);
+        EXPECT_NEAR((*p - px).norm(), 0, 1e-6);  // Tsai's own round trip
+        pts.emplace_back(xl.x(), xl.y(), xl.z());
+        expect.push_back(px);
+      }
+    cv::Mat K, R, rvec;
+    cv::eigen2cv(ex.camera.K, K);
+    cv::eigen2cv(ex.camera.R, R);
+    cv::Rodrigues(R, rvec);
+    const cv::Vec3d t(ex.camera.t.x(), ex.camera.t.y(), ex.camera.t.z());
+    std::vector<cv::Point2d> uv;
+    cv::projectPoints(pts, rvec, t, K,
+                      std::vector<double>(ex.camera.dist.begin(), ex.camera.dist.end()), uv);
+    double worst = 0;
+    for (size_t k = 0; k < uv.size(); ++k)
+      worst = std::max(worst, std::hypot(uv[k].x - expect[k].x(), uv[k].y - expect[k].y()));
+    EXPECT_LE(worst, 0.05) << "trial " << trial;
+  }
+}
+
+TEST(TsaiExport, ReportsWhenFiveCoefficientsCannotFollowTheLens) {
+  // Strong pincushion: OpenCV's polynomial cannot follow Tsai's model to
+  // 0.05 px, and the export must say so rather than hide it.
+  TsaiCamera t;
+  t.width = 1536;
+  t.height = 1024;
+  t.f = 1400;
+  t.cx = 768;
+  t.cy = 512;
+  t.kappa1 = -0.15 / (0.25 * (1536.0 * 1536 + 1024 * 1024));
+  const OpenCvExport ex = to_opencv(t);
+  EXPECT_GT(ex.max_residual_px, 0.05);
+  EXPECT_LT(ex.rms_residual_px, ex.max_residual_px);
+}
+
+TEST(OpenCvCamera, ProjectMatchesCvProjectPoints) {
+  OpenCvCamera c;
+  c.width = 1536;
+  c.height = 1024;
+  c.K << 1420, 0, 770, 0, 1415, 505, 0, 0, 1;
+  c.dist = {-0.12, 0.04, 2e-4, -3e-4, 0.002};
+  c.R = Eigen::AngleAxisd(0.4, Eigen::Vector3d(0.2, 1, 0.1).normalized()).toRotationMatrix();
+  c.t = {0.05, -0.2, 0.1};
+  cv::Mat K, R, rvec;
+  cv::eigen2cv(c.K, K);
+  cv::eigen2cv(c.R, R);
+  cv::Rodrigues(R, rvec);
+  std::mt19937 g(3);
+  std::uniform_real_distribution<double> U(-2, 2);
+  for (int i = 0; i < 200; ++i) {
+    const Eigen::Vector3d xc(U(g), U(g), 3 + U(g));
+    const Eigen::Vector3d xl = c.R.transpose() * (xc - c.t);
+    std::vector<cv::Point2d> uv;
+    cv::projectPoints(std::vector<cv::Point3d>{{xl.x(), xl.y(), xl.z()}}, rvec,
+                      cv::Vec3d(c.t.x(), c.t.y(), c.t.z()), K,
+                      std::vector<double>(c.dist.begin(), c.dist.end()), uv);
+    const auto p = c.project(xl);
+    ASSERT_TRUE(p);
+    EXPECT_NEAR(p->x(), uv[0].x, 1e-7);
+    EXPECT_NEAR(p->y(), uv[0].y, 1e-7);
+    // And the inverse of the distortion brings the pixel back to the ray.
+    const Eigen::Vector2d xn = c.undistort_pixel(*p);
+    EXPECT_NEAR(xn.x(), xc.x() / xc.z(), 1e-9);
+    EXPECT_NEAR(xn.y(), xc.y() / xc.z(), 1e-9);
+  }
+}
+
+TEST(TsaiCamera, PointsBeyondTheDistortionFoldDoNotProject) {
+  TsaiCamera t;
+  t.width = 100;
+  t.height = 100;
+  t.f = 100;
+  t.kappa1 = -1e-3;  // fold at rd = 1/sqrt(3e-3) ~ 18 px
+  EXPECT_TRUE(t.project({0.01, 0, 1}));
+  EXPECT_FALSE(t.project({1.0, 0, 1}));
+  EXPECT_FALSE(t.project({0, 0, -1}));  // behind the camera
+}
+
+TEST(CameraMount, PanTurnsClockwiseAndAnglesMeanWhatTheySay) {
+  CameraMount m;
+  auto axis = [](const Eigen::Isometry3d& p) { return Eigen::Vector3d(p.linear().row(2)); };
+  EXPECT_TRUE(axis(camera_from_laser(0, m)).isApprox(Eigen::Vector3d(1, 0, 0), 1e-12));
+  // Clockwise seen from above: +x turns towards -y.
+  EXPECT_TRUE(axis(camera_from_laser(90, m)).isApprox(Eigen::Vector3d(0, -1, 0), 1e-12));
+  // Image y points down, image x to the right.
+  const Eigen::Isometry3d p0 = camera_from_laser(0, m);
+  EXPECT_TRUE(Eigen::Vector3d(p0.linear().row(1)).isApprox(Eigen::Vector3d(0, 0, -1), 1e-12));
+  EXPECT_TRUE(Eigen::Vector3d(p0.linear().row(0)).isApprox(Eigen::Vector3d(0, -1, 0), 1e-12));
+  m.pitch_deg = 10;
+  EXPECT_GT(axis(camera_from_laser(0, m)).z(), 0.17);
+  m.pitch_deg = 0;
+  m.yaw_deg = 10;  // to the right = clockwise = towards -y at pan 0
+  EXPECT_LT(axis(camera_from_laser(0, m)).y(), -0.17);
+  m.yaw_deg = 0;
+  m.offset_m = {0.1, 0.2, 0.3};
+  const Eigen::Isometry3d p = camera_from_laser(90, m);
+  const Eigen::Vector3d centre = -p.linear().transpose() * p.translation();
+  // forward (0,-1,0)*0.1 + right (-1,0,0)*0.2 + up 0.3
+  EXPECT_TRUE(centre.isApprox(Eigen::Vector3d(-0.2, -0.1, 0.3), 1e-12));
+}
+
+}  // namespace
+}  // namespace scanrig

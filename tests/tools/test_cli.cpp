@@ -1,0 +1,70 @@
+// The executables as a user runs them: exit codes and messages.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <array>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+
+namespace {
+
+struct Result {
+  int code;
+  std::string out;
+};
+
+Result run(const std::string& cmd) {
+  std::array<char, 4096> buf;
+  std::string out;
+  FILE* p = popen((cmd + " 2>&1").c_str(), "r");
+  if (!p) return {-1, ""};
+  size_t n;
+  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) out.append(buf.data(), n);
+  const int status = pclose(p);
+  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, out};
+}
+
+const std::string kDir = (std::filesystem::temp_directory_path() / "scanrig_cli_station").string();
+
+TEST(Cli, SimStationThenInfoOnEveryFileKind) {
+  std::filesystem::remove_all(kDir);
+  Result r = run(std::string(SCANRIG_SIM_BIN) +
+                 " station --seed 3 --photos 2 --rows 100 --cols 400 -o " + kDir);
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("100 x 400 scan"), std::string::npos) << r.out;
+  r = run(std::string(SCANRIG_BIN) + " info " + kDir + "/scan.ptx --reflectance-png " + kDir +
+          "/r.png");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("100 rows x 400 columns"), std::string::npos) << r.out;
+  EXPECT_TRUE(std::filesystem::exists(kDir + "/r.png"));
+  r = run(std::string(SCANRIG_BIN) + " info " + kDir + "/photos/00.png");
+  EXPECT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("1536 x 1024"), std::string::npos) << r.out;
+  r = run(std::string(SCANRIG_BIN) + " info " + kDir + "/truth/00.json");
+  EXPECT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("ground-truth camera"), std::string::npos) << r.out;
+  r = run(std::string(SCANRIG_BIN) + " info " + kDir + "/rig.toml");
+  EXPECT_EQ(r.code, 0) << r.out;
+}
+
+TEST(Cli, BadInputExitsTwoWithOneClearLine) {
+  std::filesystem::create_directories(kDir);
+  const std::string bad = kDir + "/bad.ptx";
+  std::ofstream(bad) << "3\n2\n0 0 0\n";
+  Result r = run(std::string(SCANRIG_BIN) + " info " + bad);
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find(bad + ":3:"), std::string::npos) << r.out;
+  r = run(std::string(SCANRIG_BIN) + " info /nonexistent.ptx");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("no such file"), std::string::npos);
+  const std::string toml = kDir + "/bad.toml";
+  std::ofstream(toml) << "[camera]\nwidth = 3.5\n";
+  r = run(std::string(SCANRIG_BIN) + " info " + toml);
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find(toml + ":2: key 'camera.width'"), std::string::npos) << r.out;
+  r = run(std::string(SCANRIG_SIM_BIN) + " station --photos 0 -o " + kDir);
+  EXPECT_NE(r.code, 0);
+}
+
+}  // namespace
