@@ -2,6 +2,7 @@ add_library(scanrig_core
   scan.cpp
   camera.cpp
   camera_io.cpp
+  photo.cpp
   ptx.cpp
 )
 target_include_directories(scanrig_core PUBLIC ${PROJECT_SOURCE_DIR})

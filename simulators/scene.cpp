@@ -412,6 +412,20 @@ Vec3 Scene::albedo(const Hit& h) const {
           in = e.squaredNorm() < 1;
         }
         if (in && sh.text) in = value_noise(u * 90, v * 10, sd) > 0.35f;  // word gaps
+        if (in && sh.photo) {
+          // Sky over hills over foreground, with fine detail: reads as a photograph.
+          const Vec2 q2 = (h.uv - sh.centre + sh.half).cwiseQuotient(2 * sh.half);
+          const float horizon = 0.55f + 0.15f * (fbm(q2.x() * 3, 0.5f, sd + 7) - 0.5f);
+          const float detail = fbm(q2.x() * 12, q2.y() * 12, sd + 11, 5);
+          if (1 - q2.y() > horizon) {
+            c = mix(Vec3(0.55f, 0.7f, 0.9f), Vec3(0.9f, 0.9f, 0.92f),
+                    smooth(clamp01((detail - 0.45f) * 3)));
+          } else {
+            c = mix(sh.colour, Vec3(0.25f, 0.3f, 0.12f), detail) *
+                (0.6f + 0.8f * fbm(q2.x() * 40, q2.y() * 40, sd + 13));
+          }
+          continue;
+        }
         if (in) c = sh.colour;
       }
       return c;

@@ -36,8 +36,9 @@ enum class Pattern : uint8_t {
 struct PosterShape {
   Vec2 centre, half;  // metres on the poster
   bool ellipse = false;
-  bool text = false;  // carbon-black ink: dark in the infrared too
-  Vec3 colour;
+  bool text = false;   // carbon-black ink: dark in the infrared too
+  bool photo = false;  // a printed photograph: a natural-looking colour field
+  Vec3 colour{0, 0, 0};
 };
 
 struct Material {

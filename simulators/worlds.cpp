@@ -104,6 +104,14 @@ class Builder {
       sh.colour = random_colour(r, 0.4f, 1.f, 0.2f, 0.95f);
       m.shapes.push_back(sh);
     }
+    if (r.chance(0.6f)) {  // a photograph on the poster
+      PosterShape sh;
+      sh.photo = true;
+      sh.half = Vec2(r.uni(0.3f, 0.42f) * w, r.uni(0.2f, 0.3f) * h);
+      sh.centre = Vec2(w / 2, h * r.uni(0.35f, 0.6f));
+      sh.colour = random_colour(r, 0.3f, 0.7f, 0.3f, 0.7f);
+      m.shapes.push_back(sh);
+    }
     // Title and lines of text.
     const int lines = 2 + r.pick(6);
     for (int i = 0; i < lines; ++i) {

@@ -102,3 +102,35 @@ TEST(TruthJson, RoundTripAndErrors) {
 
 }  // namespace
 }  // namespace scanrig
+
+#include <opencv2/imgcodecs.hpp>
+
+#include "core/photo.hpp"
+
+namespace scanrig {
+namespace {
+
+TEST(Photo, ReadsImageAndMetadataBesideIt) {
+  const std::string img = tmp("photo.png"), meta = tmp("photo.json");
+  cv::imwrite(img, cv::Mat(20, 30, CV_8UC3, cv::Scalar(1, 2, 3)));
+  std::ofstream(meta) << R"({"pan_deg": 41.5, "time_s": 12.25})";
+  auto p = read_photo(img);
+  ASSERT_TRUE(p) << p.error().message;
+  EXPECT_EQ(p->bgr.cols, 30);
+  EXPECT_DOUBLE_EQ(*p->pan_deg, 41.5);
+  EXPECT_DOUBLE_EQ(*p->time_s, 12.25);
+  std::ofstream(meta) << R"({"pan_deg": "east"})";
+  auto bad = read_photo(img);
+  ASSERT_FALSE(bad);
+  EXPECT_NE(bad.error().message.find("'pan_deg' must be a finite number"), std::string::npos);
+  std::filesystem::remove(meta);
+  auto plain = read_photo(img);
+  ASSERT_TRUE(plain);
+  EXPECT_FALSE(plain->pan_deg);
+  std::ofstream(img) << "not a png";
+  EXPECT_FALSE(read_photo(img));
+  EXPECT_FALSE(read_photo(tmp("nothing.png")));
+}
+
+}  // namespace
+}  // namespace scanrig
