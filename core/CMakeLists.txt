@@ -3,6 +3,8 @@ add_library(scanrig_core
   camera.cpp
   camera_io.cpp
   photo.cpp
+  least_squares.cpp
+  tsai.cpp
   ptx.cpp
 )
 target_include_directories(scanrig_core PUBLIC ${PROJECT_SOURCE_DIR})

@@ -1,0 +1,127 @@
+// RANSAC as a template over an estimator (COLMAP-style): the estimator fits
+// a model to a sample and scores one correspondence; RANSAC samples, keeps
+// the model with the most inliers, adapts its trial count to the inlier
+// ratio found so far, and refits on the inliers.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <concepts>
+#include <cstdint>
+#include <numeric>
+#include <optional>
+#include <random>
+#include <span>
+#include <string>
+#include <vector>
+
+namespace scanrig {
+
+template <class E>
+concept RansacEstimator = requires(const E& e, std::span<const int> idx, const typename E::Model& m,
+                                   int i) {
+  typename E::Model;
+  { e.size() } -> std::convertible_to<int>;
+  { e.min_sample() } -> std::convertible_to<int>;
+  { e.fit(idx) } -> std::same_as<std::optional<typename E::Model>>;
+  { e.residual(m, i) } -> std::convertible_to<double>;
+};
+
+struct RansacOptions {
+  double threshold = 15;  // inlier residual; paper section 3.2: 15 pixels
+  int sample_size = 0;    // 0: the estimator's minimal sample; paper: a third of the pairs
+  int min_trials = 5;     // paper: 5 trials (fixed)
+  int max_trials = 2000;
+  double confidence = 0.999;  // adaptive stop: P(at least one all-inlier sample)
+  bool adaptive = true;       // false: exactly min_trials trials, as the paper
+  uint32_t seed = 1;
+};
+
+enum class RansacStop { kConfidence, kMaxTrials, kFixedTrials, kTooFewPoints, kNoModel };
+
+template <class Model>
+struct RansacReport {
+  std::optional<Model> model;
+  std::vector<uint8_t> inliers;  // per correspondence
+  int num_inliers = 0;
+  int trials = 0;
+  RansacStop stop = RansacStop::kNoModel;
+  std::string message;
+};
+
+template <RansacEstimator E>
+RansacReport<typename E::Model> ransac(const E& est, const RansacOptions& opt) {
+  using Model = typename E::Model;
+  RansacReport<Model> rep;
+  const int n = est.size();
+  const int k =
+      opt.sample_size > 0 ? std::max(opt.sample_size, est.min_sample()) : est.min_sample();
+  if (n < k) {
+    rep.stop = RansacStop::kTooFewPoints;
+    rep.message =
+        "need at least " + std::to_string(k) + " correspondences, have " + std::to_string(n);
+    return rep;
+  }
+  std::mt19937 gen(opt.seed);
+  std::vector<int> all(n);
+  std::iota(all.begin(), all.end(), 0);
+  std::vector<uint8_t> mask(n);
+  int needed = opt.adaptive ? opt.max_trials : opt.min_trials;
+  for (rep.trials = 0; rep.trials < needed; ++rep.trials) {
+    // Partial Fisher-Yates: the first k entries become the sample.
+    for (int i = 0; i < k; ++i)
+      std::swap(all[i], all[i + std::uniform_int_distribution<int>(0, n - 1 - i)(gen)]);
+    const auto m = est.fit(std::span<const int>(all.data(), k));
+    if (!m) continue;
+    int count = 0;
+    for (int i = 0; i < n; ++i) {
+      mask[i] = est.residual(*m, i) < opt.threshold;
+      count += mask[i];
+    }
+    if (count > rep.num_inliers) {
+      rep.num_inliers = count;
+      rep.model = m;
+      rep.inliers = mask;
+      if (opt.adaptive) {
+        const double w = double(count) / n;
+        const double p_good = std::pow(w, est.min_sample());
+        const int t = p_good >= 1
+                          ? opt.min_trials
+                          : static_cast<int>(std::ceil(std::log(1 - opt.confidence) /
+                                                       std::log(std::max(1e-12, 1 - p_good))));
+        needed = std::clamp(t, opt.min_trials, opt.max_trials);
+      }
+    }
+  }
+  if (!rep.model) {
+    rep.stop = RansacStop::kNoModel;
+    rep.message = "no sample gave a model in " + std::to_string(rep.trials) + " trials";
+    return rep;
+  }
+  // Refit on all inliers, then take the refit's inliers if it is no worse.
+  std::vector<int> in;
+  for (int i = 0; i < n; ++i)
+    if (rep.inliers[i]) in.push_back(i);
+  if (static_cast<int>(in.size()) >= est.min_sample()) {
+    if (auto refit = est.fit(in)) {
+      int count = 0;
+      for (int i = 0; i < n; ++i) {
+        mask[i] = est.residual(*refit, i) < opt.threshold;
+        count += mask[i];
+      }
+      if (count >= rep.num_inliers) {
+        rep.model = refit;
+        rep.inliers = mask;
+        rep.num_inliers = count;
+      }
+    }
+  }
+  rep.stop = !opt.adaptive                  ? RansacStop::kFixedTrials
+             : rep.trials >= opt.max_trials ? RansacStop::kMaxTrials
+                                            : RansacStop::kConfidence;
+  rep.message = std::to_string(rep.num_inliers) + " of " + std::to_string(n) + " inliers after " +
+                std::to_string(rep.trials) + " trials";
+  return rep;
+}
+
+}  // namespace scanrig
