@@ -5,6 +5,8 @@ add_library(scanrig_core
   photo.cpp
   least_squares.cpp
   tsai.cpp
+  rescale.cpp
+  registration.cpp
   ptx.cpp
 )
 target_include_directories(scanrig_core PUBLIC ${PROJECT_SOURCE_DIR})

@@ -147,6 +147,41 @@ OpenCvExport to_opencv(const TsaiCamera& ts) {
   return out;
 }
 
+TsaiImport from_opencv(const OpenCvCamera& cv) {
+  TsaiImport out;
+  TsaiCamera& t = out.camera;
+  t.width = cv.width;
+  t.height = cv.height;
+  t.f = cv.K(1, 1);
+  t.sx = cv.K(0, 0) / cv.K(1, 1);
+  t.cx = cv.K(0, 2);
+  t.cy = cv.K(1, 2);
+  t.R = cv.R;
+  t.T = cv.t;
+  // Least squares for kappa1 in ru = rd (1 + kappa1 rd^2) over the image's radii.
+  double num = 0, den = 0;
+  for (int j = 0; j <= 30; ++j)
+    for (int i = 0; i <= 30; ++i) {
+      const Eigen::Vector2d px(i * (cv.width - 1) / 30.0, j * (cv.height - 1) / 30.0);
+      const Eigen::Vector2d xn = cv.undistort_pixel(px);
+      const double xd = (px.x() - t.cx) / t.sx, yd = px.y() - t.cy;
+      const double rd2 = xd * xd + yd * yd, ru = t.f * xn.norm(), rd = std::sqrt(rd2);
+      if (rd < 1) continue;
+      num += (ru / rd - 1) * rd2;
+      den += rd2 * rd2;
+    }
+  t.kappa1 = den > 0 ? num / den : 0;
+  for (int j = 0; j <= 30; ++j)
+    for (int i = 0; i <= 30; ++i) {
+      const Eigen::Vector2d px(i * (cv.width - 1) / 30.0, j * (cv.height - 1) / 30.0);
+      const Eigen::Vector2d xn = cv.undistort_pixel(px);
+      const Eigen::Vector3d xl = cv.R.transpose() * (Eigen::Vector3d(xn.x(), xn.y(), 1) * 5 - cv.t);
+      if (const auto q = t.project(xl))
+        out.max_residual_px = std::max(out.max_residual_px, (*q - px).norm());
+    }
+  return out;
+}
+
 Eigen::Isometry3d camera_from_laser(double pan_deg, const CameraMount& mount) {
   const double p = pan_deg * kDeg;
   const Eigen::Vector3d fwd(std::cos(p), -std::sin(p), 0);

@@ -61,6 +61,15 @@ struct OpenCvExport {
 // two projections agree over the whole image; reports the residual.
 OpenCvExport to_opencv(const TsaiCamera& tsai);
 
+// Tsai intrinsics (f, kappa1, cx, cy, sx) closest to an OpenCV camera's
+// (radial terms only; tangential terms are dropped), with the worst
+// disagreement in pixels over the image. The pose is copied.
+struct TsaiImport {
+  TsaiCamera camera;
+  double max_residual_px = 0;
+};
+TsaiImport from_opencv(const OpenCvCamera& camera);
+
 // The rig's nominal geometry: the camera on the scanner head.
 // pan_deg: head angle, clockwise from the laser +x axis seen from above (z up).
 // The head frame at pan p: forward (cos p, -sin p, 0), right (-sin p, -cos p, 0), up z.

@@ -1,0 +1,569 @@
+#include "core/registration.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <numbers>
+#include <opencv2/imgproc.hpp>
+
+namespace scanrig {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double since(Clock::time_point t) {
+  return std::chrono::duration<double>(Clock::now() - t).count();
+}
+
+// Beam angles of the grid's columns and rows, for placing directions in it.
+struct GridAngles {
+  double az0 = 0, az_step = 0;  // column c at az0 - c * az_step (clockwise)
+  double el0 = 0, el_step = 0;  // row r at el0 - r * el_step
+
+  explicit GridAngles(const Scan& s) {
+    const int mid = s.rows / 2;
+    az0 = s.azimuth_rad(mid, 0);
+    double total = 0;
+    for (int c = 1; c < s.cols; ++c)
+      total += -std::remainder(double(s.azimuth_rad(mid, c)) - s.azimuth_rad(mid, c - 1),
+                               2 * std::numbers::pi);
+    az_step = s.cols > 1 ? total / (s.cols - 1) : 1;
+    el0 = s.elevation_rad(0, s.cols / 2);
+    el_step = s.rows > 1 ? (el0 - s.elevation_rad(s.rows - 1, s.cols / 2)) / (s.rows - 1) : 1;
+  }
+  cv::Point2d cell(const Eigen::Vector3d& dir) const {
+    const double az = std::atan2(dir.y(), dir.x()),
+                 el = std::atan2(dir.z(), std::hypot(dir.x(), dir.y()));
+    // Clockwise distance from the first column, in [0, 2 pi), with a little
+    // room to the left of the first column.
+    double d = std::fmod(az0 - az + 4 * std::numbers::pi, 2 * std::numbers::pi);
+    if (d > 2 * std::numbers::pi - 0.3) d -= 2 * std::numbers::pi;
+    return {d / az_step, (el0 - el) / el_step};
+  }
+};
+
+cv::Mat channel_of(const cv::Mat& bgr, int ch) {
+  if (bgr.channels() == 1) return bgr;
+  cv::Mat out;
+  cv::extractChannel(bgr, out, ch);
+  return out;
+}
+
+// The photo's channel warped into the reflectance grid by the planar transform.
+cv::Mat warp_to_reflectance(const cv::Mat& photo1, const PlanarTransform& t, cv::Size grid,
+                            cv::Mat* mask) {
+  cv::Mat mx(grid, CV_32F), my(grid, CV_32F);
+  *mask = cv::Mat::zeros(grid, CV_8U);
+  for (int r = 0; r < grid.height; ++r)
+    for (int c = 0; c < grid.width; ++c) {
+      const cv::Point2d q = t.to_photo({double(c), double(r)});
+      mx.at<float>(r, c) = float(q.x);
+      my.at<float>(r, c) = float(q.y);
+      if (q.x >= 0 && q.y >= 0 && q.x <= photo1.cols - 1 && q.y <= photo1.rows - 1)
+        mask->at<uint8_t>(r, c) = 255;
+    }
+  cv::Mat out;
+  // Photo pixels are far smaller than cells: average before sampling.
+  cv::Mat smooth;
+  const double sigma = 0.5 * std::sqrt(t.sx * t.sy);
+  cv::GaussianBlur(photo1, smooth, cv::Size(0, 0), std::max(0.5, sigma));
+  cv::remap(smooth, out, mx, my, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(0));
+  return out;
+}
+
+// Gradient magnitude scaled by its 95th percentile inside the mask, clamped to 1.
+cv::Mat gradient_image(const cv::Mat& img8, const cv::Mat& mask) {
+  cv::Mat f, gx, gy, mag;
+  img8.convertTo(f, CV_32F);
+  cv::GaussianBlur(f, f, cv::Size(0, 0), 1.0);
+  cv::Sobel(f, gx, CV_32F, 1, 0);
+  cv::Sobel(f, gy, CV_32F, 0, 1);
+  cv::magnitude(gx, gy, mag);
+  std::vector<float> v;
+  for (int r = 0; r < mag.rows; r += 2)
+    for (int c = 0; c < mag.cols; c += 2)
+      if (mask.at<uint8_t>(r, c)) v.push_back(mag.at<float>(r, c));
+  float scale = 1;
+  if (!v.empty()) {
+    const size_t k = v.size() * 95 / 100;
+    std::nth_element(v.begin(), v.begin() + k, v.end());
+    scale = std::max(v[k], 1e-3f);
+  }
+  mag = cv::min(mag / scale, 1.0);
+  return mag;
+}
+
+// Harris (paper eq. 1): Sobel derivatives, Gaussian-smoothed products,
+// R = AB - C^2 - k (A + B)^2; local maxima inside the mask, strongest first.
+std::vector<cv::Point> harris_corners(const cv::Mat& img8, const cv::Mat& mask,
+                                      const MatchOptions& o) {
+  cv::Mat f, ix, iy;
+  img8.convertTo(f, CV_32F, 1 / 255.0);
+  cv::Sobel(f, ix, CV_32F, 1, 0, 3);
+  cv::Sobel(f, iy, CV_32F, 0, 1, 3);
+  cv::Mat A = ix.mul(ix), B = iy.mul(iy), C = ix.mul(iy);
+  cv::GaussianBlur(A, A, cv::Size(0, 0), o.harris_sigma);
+  cv::GaussianBlur(B, B, cv::Size(0, 0), o.harris_sigma);
+  cv::GaussianBlur(C, C, cv::Size(0, 0), o.harris_sigma);
+  cv::Mat R = A.mul(B) - C.mul(C) - o.harris_k * (A + B).mul(A + B);
+  cv::Mat dil;
+  const int k = 2 * o.corner_spacing + 1;
+  cv::dilate(R, dil, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(k, k)));
+  double rmax = 0;
+  cv::minMaxLoc(R, nullptr, &rmax, nullptr, nullptr, mask);
+  std::vector<std::pair<float, cv::Point>> cand;
+  const int b = o.template_size / 2 + o.search_radius + 1;
+  for (int r = b; r < R.rows - b; ++r)
+    for (int c = b; c < R.cols - b; ++c) {
+      const float v = R.at<float>(r, c);
+      if (v > 0 && v >= dil.at<float>(r, c) && v > 1e-3 * rmax && mask.at<uint8_t>(r, c))
+        cand.push_back({v, {c, r}});
+    }
+  std::sort(cand.begin(), cand.end(),
+            [](const auto& a, const auto& b2) { return a.first > b2.first; });
+  std::vector<cv::Point> out;
+  for (size_t i = 0; i < cand.size() && static_cast<int>(out.size()) < o.max_corners; ++i)
+    out.push_back(cand[i].second);
+  return out;
+}
+
+// Paper eq. 2 on gradient images: mean absolute difference between the
+// template around p in `a` and the window around q in `b`; -1 when too
+// little of the window is valid in both.
+double dfd(const cv::Mat& a, const cv::Mat& ma, cv::Point p, const cv::Mat& b, const cv::Mat& mb,
+           cv::Point q, int half) {
+  double s = 0;
+  int n = 0, total = 0;
+  for (int dy = -half; dy <= half; ++dy) {
+    const int ya = p.y + dy, yb = q.y + dy;
+    if (ya < 0 || yb < 0 || ya >= a.rows || yb >= b.rows) continue;
+    const float* ra = a.ptr<float>(ya);
+    const float* rb = b.ptr<float>(yb);
+    const uint8_t* va = ma.ptr<uint8_t>(ya);
+    const uint8_t* vb = mb.ptr<uint8_t>(yb);
+    for (int dx = -half; dx <= half; ++dx) {
+      ++total;
+      const int xa = p.x + dx, xb = q.x + dx;
+      if (xa < 0 || xb < 0 || xa >= a.cols || xb >= b.cols || !va[xa] || !vb[xb]) continue;
+      s += std::abs(ra[xa] - rb[xb]);
+      ++n;
+    }
+  }
+  return n < total * 0.6 ? -1 : s / n;
+}
+
+bool cell_point(const Scan& s, cv::Point p, Eigen::Vector3d& X) {
+  if (p.x < 0 || p.y < 0 || p.x >= s.cols || p.y >= s.rows || !s.valid(p.y, p.x)) return false;
+  const cv::Vec3f v = s.xyz_m(p.y, p.x);
+  X = {v[0], v[1], v[2]};
+  return true;
+}
+
+cv::Mat valid_mask(const Scan& s) { return s.valid * 255; }
+
+// Filters of paper eqs. 3 and 4 over matches given in a common frame
+// (reflectance coordinates `at`, displacement from `from`).
+std::vector<int> filter_matches(const std::vector<cv::Point2d>& from,
+                                const std::vector<cv::Point2d>& at,
+                                const std::vector<double>& score, const MatchOptions& o,
+                                int* after_cluster) {
+  const int n = static_cast<int>(at.size());
+  std::vector<int> keep;
+  for (int i = 0; i < n; ++i) {
+    bool best = true;
+    for (int j = 0; j < n && best; ++j)
+      if (j != i && cv::norm(at[i] - at[j]) <= o.cluster_radius &&
+          (score[j] < score[i] || (score[j] == score[i] && j < i)))
+        best = false;
+    if (best) keep.push_back(i);
+  }
+  *after_cluster = static_cast<int>(keep.size());
+  double mean = 0;
+  for (int i : keep) mean += cv::norm(at[i] - from[i]);
+  if (!keep.empty()) mean /= keep.size();
+  const double limit = std::max(o.displacement_floor, o.displacement_factor * mean);
+  std::vector<int> out;
+  for (int i : keep)
+    if (cv::norm(at[i] - from[i]) < limit) out.push_back(i);
+  return out;
+}
+
+struct Calibration {
+  std::optional<TsaiCamera> camera;
+  std::vector<uint8_t> inliers;
+  int num_inliers = 0;
+  RansacStop stop = RansacStop::kNoModel;
+  int trials = 0;
+  std::string message;
+};
+
+Calibration calibrate(const std::vector<Correspondence>& pts, cv::Size photo,
+                      const RegistrationOptions& opt, const std::optional<TsaiCamera>& intrinsics) {
+  Calibration out;
+  const TsaiEstimator est = intrinsics ? TsaiEstimator(pts, *intrinsics, opt.tsai)
+                                       : TsaiEstimator(pts, photo.width, photo.height, opt.tsai);
+  const auto rep = ransac(est, opt.ransac);
+  out.stop = rep.stop;
+  out.trials = rep.trials;
+  out.message = rep.message;
+  if (!rep.model) return out;
+  // Final fit with full refinement on the inliers.
+  std::vector<Correspondence> in;
+  for (size_t i = 0; i < pts.size(); ++i)
+    if (rep.inliers[i]) in.push_back(pts[i]);
+  auto fit = intrinsics ? calibrate_extrinsics(in, *intrinsics, opt.tsai)
+                        : calibrate_tsai(in, photo.width, photo.height, opt.tsai);
+  out.camera = fit ? fit->camera : *rep.model;
+  out.inliers.assign(pts.size(), 0);
+  for (size_t i = 0; i < pts.size(); ++i) {
+    out.inliers[i] = reprojection_error(*out.camera, pts[i]) < opt.ransac.threshold;
+    out.num_inliers += out.inliers[i];
+  }
+  return out;
+}
+
+}  // namespace
+
+cv::Mat reproject_channel(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& cam,
+                          int channel, cv::Mat* mask) {
+  const cv::Mat ch = channel_of(photo_bgr, channel);
+  cv::Mat out = cv::Mat::zeros(scan.rows, scan.cols, CV_8U);
+  if (mask) *mask = cv::Mat::zeros(scan.rows, scan.cols, CV_8U);
+  for (int r = 0; r < scan.rows; ++r)
+    for (int c = 0; c < scan.cols; ++c) {
+      if (!scan.valid(r, c)) continue;
+      const cv::Vec3f v = scan.xyz_m(r, c);
+      const auto p = cam.project({v[0], v[1], v[2]});
+      if (!p || p->x() < 0 || p->y() < 0 || p->x() > ch.cols - 1.001 || p->y() > ch.rows - 1.001)
+        continue;
+      const int x0 = int(p->x()), y0 = int(p->y());
+      const double fx = p->x() - x0, fy = p->y() - y0;
+      const double val =
+          (1 - fy) * ((1 - fx) * ch.at<uint8_t>(y0, x0) + fx * ch.at<uint8_t>(y0, x0 + 1)) +
+          fy * ((1 - fx) * ch.at<uint8_t>(y0 + 1, x0) + fx * ch.at<uint8_t>(y0 + 1, x0 + 1));
+      out.at<uint8_t>(r, c) = cv::saturate_cast<uint8_t>(val);
+      if (mask) mask->at<uint8_t>(r, c) = 255;
+    }
+  return out;
+}
+
+double median_edge_distance(const cv::Mat& refl8, const cv::Mat& other8, const cv::Mat& mask) {
+  cv::Mat inner;
+  cv::erode(mask, inner, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(7, 7)));
+  if (cv::countNonZero(inner) < 200) return -1;
+  const cv::Mat er = auto_canny(refl8, 0.10, 0.5), eo = auto_canny(other8, 0.10, 0.5);
+  cv::Mat eo_in = eo & inner, dist;
+  if (cv::countNonZero(eo_in) < 20) return -1;
+  cv::distanceTransform(eo_in == 0, dist, cv::DIST_L2, 3);
+  std::vector<float> d;
+  for (int r = 0; r < er.rows; ++r)
+    for (int c = 0; c < er.cols; ++c)
+      if (er.at<uint8_t>(r, c) && inner.at<uint8_t>(r, c)) d.push_back(dist.at<float>(r, c));
+  if (d.size() < 20) return -1;
+  std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
+  return d[d.size() / 2];
+}
+
+std::optional<Placement> predict_placement(const Scan& scan, cv::Size photo, double focal_px,
+                                           const CameraMount& mount, double pan_deg) {
+  if (scan.rows < 2 || scan.cols < 2 || focal_px <= 0) return std::nullopt;
+  const GridAngles grid(scan);
+  const Eigen::Isometry3d pose = camera_from_laser(pan_deg, mount);
+  const Eigen::Matrix3d laser_from_cam = pose.linear().transpose();
+  auto cell_of = [&](double u, double v) {
+    const Eigen::Vector3d d((u - (photo.width - 1) / 2.0) / focal_px,
+                            (v - (photo.height - 1) / 2.0) / focal_px, 1);
+    return grid.cell(laser_from_cam * d);
+  };
+  const cv::Point2d centre = cell_of(photo.width / 2.0, photo.height / 2.0);
+  const cv::Point2d top_l = cell_of(0, photo.height / 2.0),
+                    top_r = cell_of(photo.width, photo.height / 2.0);
+  const cv::Point2d left_t = cell_of(photo.width / 2.0, 0),
+                    left_b = cell_of(photo.width / 2.0, photo.height);
+  Placement p;
+  p.source = "pan";
+  PlanarTransform& t = p.transform;
+  t.photo_size = photo;
+  t.rect_centre = centre;
+  const cv::Point2d ex = top_r - top_l, ey = left_b - left_t;
+  t.angle_rad = std::atan2(-ex.y, ex.x);  // the photo's x axis runs along (cos a, -sin a)
+  t.sx = photo.width / std::max(1e-6, cv::norm(ex));
+  t.sy = photo.height / std::max(1e-6, cv::norm(ey));
+  return p;
+}
+
+std::optional<Placement> search_placement(const Scan& scan, const cv::Mat& photo_bgr,
+                                          const RescaleOptions& ropt) {
+  const cv::Mat refl8 = scan.reflectance_image();
+  const GridAngles grid(scan);
+  const double scale = 0.25;  // coarse level
+  cv::Mat refl_small, photo_grey;
+  cv::resize(refl8, refl_small, cv::Size(), scale, scale, cv::INTER_AREA);
+  const cv::Mat e_refl = auto_canny(refl_small, ropt.edge_fraction, ropt.canny_low_ratio);
+  cv::cvtColor(photo_bgr, photo_grey, cv::COLOR_BGR2GRAY);
+  const cv::Size ps = photo_bgr.size();
+  struct Cand {
+    double cost;
+    PlanarTransform t;
+  };
+  std::vector<Cand> cands;
+  for (double hfov_deg : {40.0, 55.0, 70.0}) {
+    for (double angle : {0.0, std::numbers::pi / 2, -std::numbers::pi / 2}) {
+      const bool turned = angle != 0;
+      // Width of the photo's horizontal extent in the panorama, in cells.
+      const double across = hfov_deg * std::numbers::pi / 180 / grid.az_step;
+      const double f =
+          (turned ? ps.height : ps.width) / 2.0 / std::tan(hfov_deg * std::numbers::pi / 360);
+      const double sxy = f * grid.az_step;  // photo px per cell near the centre
+      cv::Mat small, dist;
+      cv::resize(photo_grey, small, cv::Size(), scale / sxy, scale / sxy, cv::INTER_AREA);
+      cv::distanceTransform(auto_canny(small, ropt.edge_fraction, ropt.canny_low_ratio) == 0, dist,
+                            cv::DIST_L2, 3);
+      // Edges within the photo's possible band, at the coarse level.
+      const double along =
+          across * (turned ? double(ps.width) / ps.height : double(ps.height) / ps.width);
+      for (double cc = across / 2; cc < scan.cols - across / 4; cc += across / 6)
+        for (double rr = along / 2 - 0.15 * along; rr <= scan.rows - along / 2 + 0.15 * along;
+             rr += along / 6) {
+          PlanarTransform t;
+          t.photo_size = ps;
+          t.rect_centre = {cc * scale, rr * scale};
+          t.angle_rad = angle;
+          t.sx = t.sy = sxy / scale;
+          std::vector<cv::Point2f> pts;
+          const cv::Rect box(int((cc - across * 0.6) * scale), int((rr - along * 0.6) * scale),
+                             int(across * 1.2 * scale), int(along * 1.2 * scale));
+          const cv::Rect roi = box & cv::Rect(0, 0, e_refl.cols, e_refl.rows);
+          for (int r = roi.y; r < roi.y + roi.height; ++r)
+            for (int c = roi.x; c < roi.x + roi.width; ++c)
+              if (e_refl.at<uint8_t>(r, c)) pts.emplace_back(float(c), float(r));
+          const double cost =
+              chamfer_cost(pts, dist, t, scale / sxy, ropt.distance_cap_px * scale, 0.3);
+          if (cost < 0) continue;
+          PlanarTransform full = t;
+          full.rect_centre = {cc, rr};
+          full.sx = full.sy = sxy;
+          cands.push_back({cost, full});
+        }
+    }
+  }
+  if (cands.empty()) return std::nullopt;
+  std::sort(cands.begin(), cands.end(),
+            [](const Cand& a, const Cand& b) { return a.cost < b.cost; });
+  // Refine the best few and keep the one whose edges agree best.
+  std::optional<Placement> best;
+  double best_cost = 1e9;
+  for (size_t i = 0; i < std::min<size_t>(6, cands.size()); ++i) {
+    const RescaleResult rr = rescale(refl8, photo_bgr, cands[i].t, ropt);
+    if (rr.mean_distance_after_px > 0 && rr.mean_distance_after_px < best_cost) {
+      best_cost = rr.mean_distance_after_px;
+      best = Placement{rr.transform, "search"};
+    }
+  }
+  return best;
+}
+
+RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
+                                  const Placement& placement, const RegistrationOptions& opt,
+                                  const std::optional<TsaiCamera>& intrinsics) {
+  RegistrationReport rep;
+  rep.placement = placement;
+  const auto t_all = Clock::now();
+  if (photo_bgr.empty() || scan.rows < 8 || scan.cols < 8) {
+    rep.reason = "empty photo or scan";
+    return rep;
+  }
+  const cv::Mat refl8 = scan.reflectance_image();
+  const cv::Mat valid = valid_mask(scan);
+  const cv::Size grid(scan.cols, scan.rows);
+
+  // 1. Rescaling.
+  auto t0 = Clock::now();
+  rep.rescale = rescale(refl8, photo_bgr, placement.transform, opt.rescale);
+  rep.times.rescale_s = since(t0);
+  if (rep.rescale.mean_distance_after_px <= 0) {
+    rep.reason = "rescaling failed: " + rep.rescale.message;
+    rep.times.total_s = since(t_all);
+    return rep;
+  }
+  const PlanarTransform& T = rep.rescale.transform;
+
+  // 2. Point matching on gradient images, photo warped into the scan grid.
+  t0 = Clock::now();
+  const cv::Mat red = channel_of(photo_bgr, 2);
+  cv::Mat wmask;
+  const cv::Mat warped = warp_to_reflectance(red, T, grid, &wmask);
+  cv::Mat both = wmask & valid;
+  rep.median_edge_before_px = median_edge_distance(refl8, warped, both);
+  const cv::Mat g_refl = gradient_image(refl8, both), g_photo = gradient_image(warped, both);
+  const auto corners = harris_corners(refl8, both, opt.match);
+  rep.corners = static_cast<int>(corners.size());
+  const int half = opt.match.template_size / 2;
+  std::vector<cv::Point2d> from, at;
+  std::vector<double> score;
+  for (const cv::Point& p : corners) {
+    double best = 1e9;
+    cv::Point bq;
+    for (int dy = -opt.match.search_radius; dy <= opt.match.search_radius; ++dy)
+      for (int dx = -opt.match.search_radius; dx <= opt.match.search_radius; ++dx) {
+        const cv::Point q(p.x + dx, p.y + dy);
+        const double d = dfd(g_refl, both, p, g_photo, wmask, q, half);
+        if (d >= 0 && d < best) {
+          best = d;
+          bq = q;
+        }
+      }
+    if (best > 1) continue;
+    from.emplace_back(p);
+    at.emplace_back(bq);
+    score.push_back(best);
+  }
+  rep.matches_raw = static_cast<int>(at.size());
+  const auto kept = filter_matches(from, at, score, opt.match, &rep.matches_after_cluster_filter);
+  rep.matches_after_displacement_filter = static_cast<int>(kept.size());
+  std::vector<Correspondence> pts;
+  for (int i : kept) {
+    Match m;
+    m.reflectance = from[i];
+    // The feature sits at `at` in the warped photo; its photo pixel follows.
+    m.photo = T.to_photo(at[i]);
+    m.dfd = score[i];
+    if (!cell_point(scan, cv::Point(from[i]), m.laser)) continue;
+    rep.matches.push_back(m);
+    pts.push_back({m.laser, {m.photo.x, m.photo.y}});
+  }
+  rep.times.matching_s = since(t0);
+
+  // 3. Calibration in RANSAC.
+  t0 = Clock::now();
+  Calibration cal = calibrate(pts, photo_bgr.size(), opt, intrinsics);
+  rep.times.calibration_s = since(t0);
+  rep.ransac_stop = cal.stop;
+  rep.ransac_trials = cal.trials;
+  if (!cal.camera) {
+    rep.reason = "calibration failed: " + std::to_string(pts.size()) + " matches; " + cal.message;
+    rep.times.total_s = since(t_all);
+    return rep;
+  }
+  rep.inlier_mask = cal.inliers;
+  rep.inliers = cal.num_inliers;
+  TsaiCamera cam = *cal.camera;
+  cv::Mat rmask;
+  const cv::Mat first = reproject_channel(scan, photo_bgr, cam, 2, &rmask);
+  double med = median_edge_distance(refl8, first, rmask & valid);
+  rep.iterations.push_back({static_cast<int>(pts.size()), cal.num_inliers, med, true});
+
+  // 4. Iterative calibration (section 5): corners in the reflectance and in
+  // the re-projected red channel, matched to their best neighbour by dfd.
+  t0 = Clock::now();
+  for (int it = 0; it < opt.max_iterations; ++it) {
+    cv::Mat m;
+    const cv::Mat rr = reproject_channel(scan, photo_bgr, cam, 2, &m);
+    const cv::Mat mv = m & valid;
+    const cv::Mat g_r = gradient_image(refl8, mv), g_rr = gradient_image(rr, mv);
+    const auto c_refl = harris_corners(refl8, mv, opt.match);
+    const auto c_rr = harris_corners(rr, mv, opt.match);
+    std::vector<Correspondence> next;
+    const double rad = opt.match.iterative_radius;
+    for (const cv::Point& p : c_refl) {
+      double best = 1e9;
+      cv::Point bq(-1, -1);
+      for (const cv::Point& q : c_rr) {
+        if (std::abs(q.x - p.x) > rad || std::abs(q.y - p.y) > rad) continue;
+        const double d = dfd(g_r, mv, p, g_rr, mv, q, half);
+        if (d >= 0 && d < best) {
+          best = d;
+          bq = q;
+        }
+      }
+      Eigen::Vector3d Xp, Xq;
+      if (bq.x < 0 || !cell_point(scan, p, Xp) || !cell_point(scan, bq, Xq)) continue;
+      const auto px = cam.project(Xq);
+      if (!px) continue;
+      next.push_back({Xp, *px});
+    }
+    Calibration c2 = calibrate(next, photo_bgr.size(), opt, intrinsics);
+    if (!c2.camera) break;
+    cv::Mat m2;
+    const cv::Mat again = reproject_channel(scan, photo_bgr, *c2.camera, 2, &m2);
+    const double med2 = median_edge_distance(refl8, again, m2 & valid);
+    const bool better = med2 >= 0 && (med < 0 || med2 < med - 1e-3);
+    rep.iterations.push_back({static_cast<int>(next.size()), c2.num_inliers, med2, better});
+    if (!better) break;
+    cam = *c2.camera;
+    med = med2;
+    rep.inliers = c2.num_inliers;
+  }
+  rep.times.iterative_s = since(t0);
+  rep.camera = cam;
+  rep.exported = to_opencv(cam);
+  rep.median_edge_after_px = med;
+  {
+    std::vector<Correspondence> in;
+    for (size_t i = 0; i < pts.size(); ++i)
+      if (rep.inlier_mask[i]) in.push_back(pts[i]);
+    double s = 0;
+    for (const auto& c : in) s += std::pow(reprojection_error(cam, c), 2);
+    rep.rms_px = in.empty() ? 0 : std::sqrt(s / in.size());
+  }
+  // 5. Quality gate.
+  if (med < 0) {
+    rep.reason = "no edges to compare after calibration";
+  } else if (rep.inliers < opt.gate_min_inliers) {
+    rep.reason = "too few inliers (" + std::to_string(rep.inliers) + " < " +
+                 std::to_string(opt.gate_min_inliers) + ")";
+  } else if (med > opt.gate_median_edge_px) {
+    rep.reason = "median edge distance " + std::to_string(med) + " px above the gate of " +
+                 std::to_string(opt.gate_median_edge_px) + " px (photo of another place?)";
+  } else {
+    rep.success = true;
+    rep.reason = "registered: median edge distance " + std::to_string(med) + " px, " +
+                 std::to_string(rep.inliers) + " inliers";
+  }
+  rep.times.total_s = since(t_all);
+  return rep;
+}
+
+cv::Mat draw_edge_overlay(const cv::Mat& refl8, const cv::Mat& other8, const cv::Mat& mask) {
+  cv::Mat out(refl8.size(), CV_8UC3, cv::Scalar(255, 255, 255));
+  const cv::Mat er = auto_canny(refl8, 0.10, 0.5), eo = auto_canny(other8, 0.10, 0.5);
+  out.setTo(cv::Scalar(235, 235, 235), mask == 0);
+  out.setTo(cv::Scalar(0, 140, 255), eo & mask);  // photo edges: orange
+  out.setTo(cv::Scalar(0, 0, 0), er);             // reflectance edges: black
+  return out;
+}
+
+cv::Mat draw_matches(const cv::Mat& refl8, const cv::Mat& photo_bgr, const std::vector<Match>& ms,
+                     const std::vector<uint8_t>& inl) {
+  // Reflectance area around the matches, scaled to the photo's height.
+  cv::Rect box(0, 0, refl8.cols, refl8.rows);
+  if (!ms.empty()) {
+    std::vector<cv::Point2f> p;
+    for (const auto& m : ms) p.emplace_back(m.reflectance);
+    box = cv::boundingRect(p);
+    box.x -= 20;
+    box.y -= 20;
+    box.width += 40;
+    box.height += 40;
+    box &= cv::Rect(0, 0, refl8.cols, refl8.rows);
+  }
+  const double s = double(photo_bgr.rows) / box.height;
+  cv::Mat left, left3;
+  cv::resize(refl8(box), left, cv::Size(), s, s, cv::INTER_NEAREST);
+  cv::cvtColor(left, left3, cv::COLOR_GRAY2BGR);
+  cv::Mat out;
+  cv::Mat right = photo_bgr.channels() == 3 ? photo_bgr : cv::Mat();
+  if (right.empty()) cv::cvtColor(photo_bgr, right, cv::COLOR_GRAY2BGR);
+  cv::hconcat(left3, right, out);
+  for (size_t i = 0; i < ms.size(); ++i) {
+    const cv::Point a((ms[i].reflectance.x - box.x) * s, (ms[i].reflectance.y - box.y) * s);
+    const cv::Point b(int(ms[i].photo.x) + left3.cols, int(ms[i].photo.y));
+    const cv::Scalar col = i < inl.size() && inl[i] ? cv::Scalar(0, 200, 0) : cv::Scalar(0, 0, 255);
+    cv::line(out, a, b, col, 1, cv::LINE_AA);
+    cv::circle(out, a, 4, col, 1, cv::LINE_AA);
+    cv::circle(out, b, 4, col, 1, cv::LINE_AA);
+  }
+  return out;
+}
+
+}  // namespace scanrig

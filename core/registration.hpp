@@ -1,0 +1,118 @@
+// Automatic registration of a photo to a laser scan, after Dias et al. 2002:
+// rescaling (2.1), Harris + dfd point matching with two outlier filters
+// (2.2), Tsai calibration inside RANSAC (3), and iterative re-matching on the
+// re-projected red channel (5), with a quality gate on the median distance
+// between reflectance edges and re-projected photo edges (4.1, 6.15 px in
+// the paper).
+#pragma once
+
+#include <opencv2/core.hpp>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/camera.hpp"
+#include "core/ransac.hpp"
+#include "core/rescale.hpp"
+#include "core/scan.hpp"
+#include "core/tsai.hpp"
+
+namespace scanrig {
+
+struct MatchOptions {
+  double harris_k = 0.04;     // paper 2.2: Weight = 0.04
+  double harris_sigma = 1.5;  // Gaussian smoothing of the derivative products (ours)
+  int max_corners = 500;      // strongest corners kept (ours)
+  int corner_spacing = 6;     // non-maximum suppression radius, reflectance pixels (ours)
+  int template_size = 15;     // dfd window (paper: TemplateSize, value not given)
+  int search_radius = 6;      // dfd search around the predicted position (ours)
+  double cluster_radius = 4;  // eq. 3 threshold, reflectance pixels (value not given)
+  // Eq. 4 keeps pairs whose displacement is below Dist * factor, Dist the
+  // mean displacement; the paper's factor is 1/2. Ours: 2, never below the floor.
+  double displacement_factor = 2.0;
+  double displacement_floor = 2.0;
+  int iterative_radius = 4;  // section 5: neighbouring corners searched, reflectance pixels
+};
+
+struct Match {
+  cv::Point2d reflectance;  // scan cell (col, row)
+  cv::Point2d photo;        // photo pixel
+  Eigen::Vector3d laser;    // the cell's 3D point
+  double dfd = 0;           // mean absolute gradient difference, 0..1
+};
+
+struct RegistrationOptions {
+  RescaleOptions rescale;
+  MatchOptions match;
+  RansacOptions ransac;  // threshold in photo pixels (paper: 15)
+  TsaiOptions tsai;
+  int max_iterations = 6;  // section 5 rounds at most
+  double gate_median_edge_px =
+      4.0;  // success needs the median edge distance below this (reflectance px)
+  int gate_min_inliers = 15;
+};
+
+// Where the photo is expected in the reflectance image.
+struct Placement {
+  PlanarTransform transform;
+  std::string source;  // "rect", "pan", "search"
+};
+
+struct StageTimes {
+  double rescale_s = 0, matching_s = 0, calibration_s = 0, iterative_s = 0, total_s = 0;
+};
+
+struct IterationReport {
+  int matches = 0, inliers = 0;
+  double median_edge_px = 0;
+  bool accepted = false;
+};
+
+struct RegistrationReport {
+  bool success = false;
+  std::string reason;  // why it failed, or a summary when it succeeded
+  std::optional<TsaiCamera> camera;
+  std::optional<OpenCvExport> exported;
+  Placement placement;
+  RescaleResult rescale;
+  int corners = 0;
+  int matches_raw = 0, matches_after_cluster_filter = 0, matches_after_displacement_filter = 0;
+  int inliers = 0;
+  RansacStop ransac_stop = RansacStop::kNoModel;
+  int ransac_trials = 0;
+  double median_edge_before_px = -1;  // after rescaling, before calibration
+  double median_edge_after_px = -1;   // with the final camera
+  double rms_px = 0;
+  std::vector<IterationReport> iterations;
+  StageTimes times;
+  std::vector<Match> matches;        // the first matching's pairs (after the filters)
+  std::vector<uint8_t> inlier_mask;  // over `matches`
+};
+
+// Predicted placement from the rig's nominal camera at a pan angle.
+std::optional<Placement> predict_placement(const Scan& scan, cv::Size photo_size, double focal_px,
+                                           const CameraMount& mount, double pan_deg);
+// The photo's area found by a coarse search over the whole panorama.
+std::optional<Placement> search_placement(const Scan& scan, const cv::Mat& photo_bgr,
+                                          const RescaleOptions& options = {});
+
+RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
+                                  const Placement& placement,
+                                  const RegistrationOptions& options = {},
+                                  const std::optional<TsaiCamera>& intrinsics = std::nullopt);
+
+// The photo's channel re-projected into the scan grid by `camera` (no
+// occlusion test); `mask` marks the cells that landed inside the photo.
+cv::Mat reproject_channel(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& camera,
+                          int channel, cv::Mat* mask);
+// Median distance (reflectance pixels) from the reflectance edges inside
+// `mask` to the edges of `other` (same grid); -1 with too few edges.
+double median_edge_distance(const cv::Mat& reflectance8, const cv::Mat& other8,
+                            const cv::Mat& mask);
+
+// Diagnostics like the paper's figures.
+cv::Mat draw_edge_overlay(const cv::Mat& reflectance8, const cv::Mat& other8, const cv::Mat& mask);
+cv::Mat draw_matches(const cv::Mat& reflectance8, const cv::Mat& photo_bgr,
+                     const std::vector<Match>& m, const std::vector<uint8_t>& inliers);
+
+}  // namespace scanrig

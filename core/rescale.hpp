@@ -1,0 +1,73 @@
+// Rescaling (paper section 2.1): the planar transform that lays the
+// reflectance image's edges over the photo's edges. Canny edges and a
+// distance transform of the photo; the reflectance edges are moved by five
+// parameters (translation x/y, scale x/y, rotation) until their mean distance
+// to the nearest photo edge is smallest. Coarse to fine over a pyramid.
+#pragma once
+
+#include <opencv2/core.hpp>
+#include <string>
+#include <vector>
+
+namespace scanrig {
+
+// Reflectance pixel (col, row) -> photo pixel (u, v):
+//   d = p - rect_centre
+//   u = W/2 + tx + sx (cos a * d.x - sin a * d.y)
+//   v = H/2 + ty + sy (sin a * d.x + cos a * d.y)
+struct PlanarTransform {
+  cv::Point2d rect_centre;  // reflectance pixels
+  cv::Size photo_size;
+  double tx = 0, ty = 0;  // photo pixels
+  double sx = 1, sy = 1;  // photo pixels per reflectance pixel
+  double angle_rad = 0;
+
+  cv::Point2d to_photo(const cv::Point2d& refl) const;
+  cv::Point2d to_reflectance(const cv::Point2d& photo) const;
+  // The transform that maps `rect` (reflectance pixels) onto the whole photo,
+  // turned by angle_rad.
+  static PlanarTransform from_rect(const cv::Rect2d& rect, cv::Size photo_size,
+                                   double angle_rad = 0);
+  // The reflectance-image quadrilateral the photo covers.
+  std::vector<cv::Point2d> photo_outline_in_reflectance() const;
+};
+
+struct RescaleOptions {
+  // Canny thresholds from each image's gradient distribution (ours; the
+  // paper does not give them): the strongest fraction of pixels seeds edges,
+  // the low threshold is a ratio of the high one.
+  double edge_fraction = 0.10;
+  double canny_low_ratio = 0.5;
+  double distance_cap_px = 25;  // truncated chamfer: far edges cost the same
+  int pyramid_levels = 3;       // coarse to fine
+  double margin = 0.25;         // reflectance edges taken from the rect grown by this fraction
+  int max_iterations = 400;
+  double min_inside_fraction = 0.5;  // of the rect's edges must land inside the photo
+  double max_scale_change = 1.4;     // sx, sy within [1/x, x] of the initial transform's
+  double max_aspect_change = 0.15;   // sx/sy within 15% of the initial ratio
+};
+
+struct RescaleResult {
+  PlanarTransform transform;
+  double mean_distance_before_px = 0;  // reflectance pixels, at full resolution
+  double mean_distance_after_px = 0;
+  std::vector<double> history;  // mean distance per accepted step (the paper's Fig. 3c)
+  int reflectance_edges = 0;
+  int photo_edges = 0;
+  std::string message;
+};
+
+// Canny with thresholds from the image's own gradient statistics.
+cv::Mat auto_canny(const cv::Mat& grey8, double edge_fraction, double low_ratio);
+
+// `valid` masks the reflectance cells that had a return (edges at no-return
+// borders are kept: the sky line is a real feature).
+RescaleResult rescale(const cv::Mat& reflectance8, const cv::Mat& photo_bgr,
+                      const PlanarTransform& initial, const RescaleOptions& options = {});
+
+// Mean truncated distance from the reflectance edges to the photo's edges
+// under `t`, measured in reflectance pixels; <0 when too few edges land inside.
+double chamfer_cost(const std::vector<cv::Point2f>& refl_edges, const cv::Mat& photo_distance,
+                    const PlanarTransform& t, double photo_scale, double cap, double min_inside);
+
+}  // namespace scanrig

@@ -1,0 +1,220 @@
+#include "tools/register.hpp"
+
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <sstream>
+
+#include "config/rig_config.hpp"
+#include "core/camera_io.hpp"
+#include "core/photo.hpp"
+#include "core/ptx.hpp"
+#include "core/registration.hpp"
+
+namespace scanrig {
+
+namespace {
+
+std::optional<cv::Rect2d> parse_rect(const std::string& s) {
+  std::stringstream ss(s);
+  double v[4];
+  char comma;
+  for (int i = 0; i < 4; ++i) {
+    if (!(ss >> v[i])) return std::nullopt;
+    if (i < 3 && !(ss >> comma && comma == ',')) return std::nullopt;
+  }
+  std::string rest;
+  if (ss >> rest || v[2] <= 0 || v[3] <= 0) return std::nullopt;
+  return cv::Rect2d(v[0], v[1], v[2], v[3]);
+}
+
+const char* stop_name(RansacStop s) {
+  switch (s) {
+    case RansacStop::kConfidence:
+      return "confidence";
+    case RansacStop::kMaxTrials:
+      return "max_trials";
+    case RansacStop::kFixedTrials:
+      return "fixed_trials";
+    case RansacStop::kTooFewPoints:
+      return "too_few_points";
+    case RansacStop::kNoModel:
+      return "no_model";
+  }
+  return "?";
+}
+
+// A crop of the scan grid around the photo's area, for the pictures.
+cv::Rect area(const RegistrationReport& r, cv::Size grid) {
+  const auto o = r.rescale.transform.photo_outline_in_reflectance();
+  cv::Rect b = cv::boundingRect(std::vector<cv::Point2f>(o.begin(), o.end()));
+  b.x -= b.width / 8;
+  b.y -= b.height / 8;
+  b.width += b.width / 4;
+  b.height += b.height / 4;
+  return b & cv::Rect(0, 0, grid.width, grid.height);
+}
+
+}  // namespace
+
+int run_register(const RegisterArgs& a, std::ostream& out, std::ostream& err) {
+  auto bad = [&](const std::string& m) {
+    err << "scanrig register: " << m << "\n";
+    return 2;
+  };
+  auto scans = read_ptx(a.scan);
+  if (!scans) return bad(scans.error().message);
+  if (a.scan_index < 0 || a.scan_index >= static_cast<int>(scans->size()))
+    return bad(a.scan + ": has " + std::to_string(scans->size()) + " scan(s), no index " +
+               std::to_string(a.scan_index));
+  const Scan& scan = (*scans)[a.scan_index];
+  auto photo = read_photo(a.photo);
+  if (!photo) return bad(photo.error().message);
+  std::optional<RigConfig> rig;
+  if (!a.config.empty()) {
+    auto c = load_rig_config(a.config);
+    if (!c) return bad(c.error().message);
+    rig = *c;
+  }
+  std::optional<TsaiCamera> intrinsics;
+  if (!a.intrinsics.empty()) {
+    auto f = read_camera_yml(a.intrinsics, true);
+    if (!f) return bad(f.error().message);
+    if (f->camera.width != photo->bgr.cols || f->camera.height != photo->bgr.rows)
+      return bad(a.intrinsics + ": intrinsics are for " + std::to_string(f->camera.width) + " x " +
+                 std::to_string(f->camera.height) + " images, the photo is " +
+                 std::to_string(photo->bgr.cols) + " x " + std::to_string(photo->bgr.rows));
+    intrinsics = from_opencv(f->camera).camera;
+  }
+
+  // Where to start: the user's rectangle, the pan angle with the rig's
+  // nominal mount, or a search over the whole panorama.
+  std::optional<Placement> place;
+  if (!a.rect.empty()) {
+    const auto r = parse_rect(a.rect);
+    if (!r) return bad("--rect '" + a.rect + "': expected x,y,w,h with positive width and height");
+    const double roll = rig ? rig->mount.roll_deg * CV_PI / 180 : 0;
+    place = Placement{PlanarTransform::from_rect(*r, photo->bgr.size(), -roll), "rect"};
+  } else if (a.pan_deg) {
+    if (!rig) return bad("--pan-deg needs --config (the rig's nominal mount and lens)");
+    place =
+        predict_placement(scan, photo->bgr.size(), rig->camera.focal_px, rig->mount, *a.pan_deg);
+    if (!place) return bad("cannot predict the photo's area from the pan angle");
+  } else {
+    place = search_placement(scan, photo->bgr);
+    if (!place) {
+      place = Placement{PlanarTransform::from_rect({0, 0, double(scan.cols), double(scan.rows)},
+                                                   photo->bgr.size()),
+                        "search"};
+    }
+  }
+
+  const RegistrationReport rep =
+      register_photo(scan, photo->bgr, *place, RegistrationOptions{}, intrinsics);
+
+  std::error_code ec;
+  std::filesystem::create_directories(a.out_dir, ec);
+  if (ec) return bad(a.out_dir + ": cannot create: " + ec.message());
+  CameraFile cf;
+  cf.success = rep.success;
+  if (rep.camera) {
+    cf.camera = rep.exported->camera;
+    cf.tsai = rep.camera;
+  } else {
+    // No camera at all: a placeholder the reader can parse, marked failed.
+    cf.camera.width = photo->bgr.cols;
+    cf.camera.height = photo->bgr.rows;
+    cf.camera.K << photo->bgr.cols, 0, photo->bgr.cols / 2.0, 0, photo->bgr.cols,
+        photo->bgr.rows / 2.0, 0, 0, 1;
+  }
+  if (auto w = write_camera_yml(a.out_dir + "/camera.yml", cf); !w) return bad(w.error().message);
+
+  nlohmann::ordered_json j;
+  j["success"] = rep.success;
+  j["reason"] = rep.reason;
+  j["placement"] = rep.placement.source;
+  j["times_s"] = {{"rescaling", rep.times.rescale_s},
+                  {"matching", rep.times.matching_s},
+                  {"calibration", rep.times.calibration_s},
+                  {"iterative", rep.times.iterative_s},
+                  {"total", rep.times.total_s}};
+  const PlanarTransform& t = rep.rescale.transform;
+  j["rescaling"] = {{"tx", t.tx},
+                    {"ty", t.ty},
+                    {"sx", t.sx},
+                    {"sy", t.sy},
+                    {"angle_deg", t.angle_rad * 180 / CV_PI},
+                    {"mean_edge_distance_before_px", rep.rescale.mean_distance_before_px},
+                    {"mean_edge_distance_after_px", rep.rescale.mean_distance_after_px},
+                    {"history_px", rep.rescale.history}};
+  j["corners"] = rep.corners;
+  j["matches"] = {{"raw", rep.matches_raw},
+                  {"after_cluster_filter", rep.matches_after_cluster_filter},
+                  {"after_displacement_filter", rep.matches_after_displacement_filter}};
+  j["inliers"] = rep.inliers;
+  j["ransac"] = {{"trials", rep.ransac_trials}, {"stop", stop_name(rep.ransac_stop)}};
+  j["median_edge_distance_px"] = {{"before", rep.median_edge_before_px},
+                                  {"after", rep.median_edge_after_px}};
+  j["rms_px"] = rep.rms_px;
+  nlohmann::json its = nlohmann::json::array();
+  for (const auto& it : rep.iterations)
+    its.push_back({{"matches", it.matches},
+                   {"inliers", it.inliers},
+                   {"median_edge_px", it.median_edge_px},
+                   {"accepted", it.accepted}});
+  j["iterations"] = its;
+  if (rep.exported) j["opencv_export_max_residual_px"] = rep.exported->max_residual_px;
+  std::ofstream(a.out_dir + "/report.json") << j.dump(1) << "\n";
+
+  // Diagnostic pictures (the paper's Figs. 3, 4 and 5).
+  const cv::Mat refl8 = scan.reflectance_image();
+  const cv::Rect crop = area(rep, refl8.size());
+  if (crop.area() > 0) {
+    cv::Mat wm, mx(refl8.size(), CV_32F), my(refl8.size(), CV_32F);
+    for (int r = 0; r < refl8.rows; ++r)
+      for (int c = 0; c < refl8.cols; ++c) {
+        const cv::Point2d q = t.to_photo({double(c), double(r)});
+        mx.at<float>(r, c) = float(q.x);
+        my.at<float>(r, c) = float(q.y);
+      }
+    cv::Mat grey, warped;
+    cv::cvtColor(photo->bgr, grey, cv::COLOR_BGR2GRAY);
+    cv::GaussianBlur(grey, grey, cv::Size(0, 0), std::max(0.5, 0.5 * std::sqrt(t.sx * t.sy)));
+    cv::remap(grey, warped, mx, my, cv::INTER_LINEAR, cv::BORDER_CONSTANT, 0);
+    cv::remap(cv::Mat(grey.size(), CV_8U, cv::Scalar(255)), wm, mx, my, cv::INTER_NEAREST,
+              cv::BORDER_CONSTANT, 0);
+    const PlanarTransform t0 = rep.placement.transform;
+    for (int r = 0; r < refl8.rows; ++r)
+      for (int c = 0; c < refl8.cols; ++c) {
+        const cv::Point2d q = t0.to_photo({double(c), double(r)});
+        mx.at<float>(r, c) = float(q.x);
+        my.at<float>(r, c) = float(q.y);
+      }
+    cv::Mat warped0, wm0;
+    cv::remap(grey, warped0, mx, my, cv::INTER_LINEAR, cv::BORDER_CONSTANT, 0);
+    cv::remap(cv::Mat(grey.size(), CV_8U, cv::Scalar(255)), wm0, mx, my, cv::INTER_NEAREST,
+              cv::BORDER_CONSTANT, 0);
+    auto up = [](const cv::Mat& m) {
+      cv::Mat o;
+      cv::resize(m, o, cv::Size(), 2, 2, cv::INTER_NEAREST);
+      return o;
+    };
+    cv::imwrite(a.out_dir + "/edges_initial.png", up(draw_edge_overlay(refl8, warped0, wm0)(crop)));
+    cv::imwrite(a.out_dir + "/edges_rescaled.png", up(draw_edge_overlay(refl8, warped, wm)(crop)));
+    if (rep.camera) {
+      cv::Mat m;
+      const cv::Mat rr = reproject_channel(scan, photo->bgr, *rep.camera, 2, &m);
+      cv::imwrite(a.out_dir + "/edges_calibrated.png", up(draw_edge_overlay(refl8, rr, m)(crop)));
+      cv::imwrite(a.out_dir + "/reprojected_red.png", up(rr(crop)));
+    }
+    cv::imwrite(a.out_dir + "/matches.png",
+                draw_matches(refl8, photo->bgr, rep.matches, rep.inlier_mask));
+  }
+  out << (rep.success ? "registered" : "FAILED") << ": " << rep.reason << " ("
+      << rep.placement.source << " placement, " << rep.times.total_s << " s)\n";
+  return rep.success ? 0 : 3;
+}
+
+}  // namespace scanrig
