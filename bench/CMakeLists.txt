@@ -1,2 +1,5 @@
 add_executable(foundation_bench foundation_bench.cpp)
 target_link_libraries(foundation_bench PRIVATE scanrig_sim nlohmann_json::nlohmann_json scanrig_warnings)
+
+add_executable(registration_bench registration_bench.cpp)
+target_link_libraries(registration_bench PRIVATE scanrig_sim scanrig_core nlohmann_json::nlohmann_json scanrig_warnings)

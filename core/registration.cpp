@@ -95,10 +95,11 @@ cv::Mat gradient_image(const cv::Mat& img8, const cv::Mat& mask) {
 
 // Harris (paper eq. 1): Sobel derivatives, Gaussian-smoothed products,
 // R = AB - C^2 - k (A + B)^2; local maxima inside the mask, strongest first.
-std::vector<cv::Point> harris_corners(const cv::Mat& img8, const cv::Mat& mask,
-                                      const MatchOptions& o) {
+std::vector<cv::Point> harris_corners(const cv::Mat& img8, const cv::Mat& mask, const MatchOptions& o) {
   cv::Mat f, ix, iy;
   img8.convertTo(f, CV_32F, 1 / 255.0);
+  // Speckle would give corners everywhere: derivatives of a smoothed image.
+  cv::GaussianBlur(f, f, cv::Size(0, 0), o.harris_presmooth);
   cv::Sobel(f, ix, CV_32F, 1, 0, 3);
   cv::Sobel(f, iy, CV_32F, 0, 1, 3);
   cv::Mat A = ix.mul(ix), B = iy.mul(iy), C = ix.mul(iy);
@@ -115,15 +116,26 @@ std::vector<cv::Point> harris_corners(const cv::Mat& img8, const cv::Mat& mask,
   const int b = o.template_size / 2 + o.search_radius + 1;
   for (int r = b; r < R.rows - b; ++r)
     for (int c = b; c < R.cols - b; ++c) {
-      const float v = R.at<float>(r, c);
-      if (v > 0 && v >= dil.at<float>(r, c) && v > 1e-3 * rmax && mask.at<uint8_t>(r, c))
+      const float v = R.at<float>(r, c);      if (v > 0 && v >= dil.at<float>(r, c) && v > o.harris_relative_threshold * rmax && mask.at<uint8_t>(r, c))
         cand.push_back({v, {c, r}});
     }
   std::sort(cand.begin(), cand.end(),
             [](const auto& a, const auto& b2) { return a.first > b2.first; });
+  // Spread the corners over the image (buckets of a grid over the mask's
+  // bounding box), so that the calibration sees the whole field of view.
+  const cv::Rect box = cv::boundingRect(mask);
+  const int gx = std::max(1, o.corner_grid_cols), gy = std::max(1, o.corner_grid_rows);
+  const int per_bucket = std::max(1, o.max_corners / (gx * gy));
+  std::vector<int> count(gx * gy, 0);
   std::vector<cv::Point> out;
-  for (size_t i = 0; i < cand.size() && static_cast<int>(out.size()) < o.max_corners; ++i)
-    out.push_back(cand[i].second);
+  for (const auto& [v, p] : cand) {
+    if (static_cast<int>(out.size()) >= o.max_corners) break;
+    const int bx = std::clamp((p.x - box.x) * gx / std::max(1, box.width), 0, gx - 1);
+    const int by = std::clamp((p.y - box.y) * gy / std::max(1, box.height), 0, gy - 1);
+    if (count[by * gx + bx] >= per_bucket) continue;
+    ++count[by * gx + bx];
+    out.push_back(p);
+  }
   return out;
 }
 
@@ -160,6 +172,33 @@ bool cell_point(const Scan& s, cv::Point p, Eigen::Vector3d& X) {
 }
 
 cv::Mat valid_mask(const Scan& s) { return s.valid * 255; }
+
+// The reflectance image for feature work: isolated lost returns (a cell or
+// two) take the mean of their valid neighbours, so they do not become
+// corners; large gaps (sky, glass) stay black.
+cv::Mat feature_image(const Scan& s) {
+  cv::Mat out = s.reflectance_image();
+  for (int r = 1; r + 1 < s.rows; ++r)
+    for (int c = 1; c + 1 < s.cols; ++c) {
+      if (s.valid(r, c)) continue;
+      int n = 0, sum = 0;
+      for (int dr = -1; dr <= 1; ++dr)
+        for (int dc = -1; dc <= 1; ++dc)
+          if (s.valid(r + dr, c + dc)) {
+            ++n;
+            sum += out.at<uint8_t>(r + dr, c + dc);
+          }
+      if (n >= 5) out.at<uint8_t>(r, c) = static_cast<uint8_t>(sum / n);
+    }
+  return out;
+}
+
+// Valid cells, with the isolated holes feature_image() filled counted as valid.
+cv::Mat feature_mask(const Scan& s) {
+  cv::Mat m = valid_mask(s), closed;
+  cv::morphologyEx(m, closed, cv::MORPH_CLOSE, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(3, 3)));
+  return closed;
+}
 
 // Filters of paper eqs. 3 and 4 over matches given in a common frame
 // (reflectance coordinates `at`, displacement from `from`).
@@ -247,21 +286,31 @@ cv::Mat reproject_channel(const Scan& scan, const cv::Mat& photo_bgr, const Tsai
   return out;
 }
 
-double median_edge_distance(const cv::Mat& refl8, const cv::Mat& other8, const cv::Mat& mask) {
+EdgeAgreement edge_agreement(const cv::Mat& refl8, const cv::Mat& other8, const cv::Mat& mask) {
+  EdgeAgreement out;
   cv::Mat inner;
   cv::erode(mask, inner, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(7, 7)));
-  if (cv::countNonZero(inner) < 200) return -1;
+  if (cv::countNonZero(inner) < 200) return out;
   const cv::Mat er = auto_canny(refl8, 0.10, 0.5), eo = auto_canny(other8, 0.10, 0.5);
   cv::Mat eo_in = eo & inner, dist;
-  if (cv::countNonZero(eo_in) < 20) return -1;
-  cv::distanceTransform(eo_in == 0, dist, cv::DIST_L2, 3);
+  if (cv::countNonZero(eo_in) < 20) return out;
+  cv::distanceTransform(eo_in == 0, dist, cv::DIST_L2, cv::DIST_MASK_PRECISE);
   std::vector<float> d;
   for (int r = 0; r < er.rows; ++r)
     for (int c = 0; c < er.cols; ++c)
       if (er.at<uint8_t>(r, c) && inner.at<uint8_t>(r, c)) d.push_back(dist.at<float>(r, c));
-  if (d.size() < 20) return -1;
+  if (d.size() < 20) return out;
+  out.edges = static_cast<int>(d.size());
+  double s = 0;
+  for (float v : d) s += std::min(v, 5.f);
+  out.mean_capped = s / d.size();
   std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
-  return d[d.size() / 2];
+  out.median = d[d.size() / 2];
+  return out;
+}
+
+double median_edge_distance(const cv::Mat& refl8, const cv::Mat& other8, const cv::Mat& mask) {
+  return edge_agreement(refl8, other8, mask).median;
 }
 
 std::optional<Placement> predict_placement(const Scan& scan, cv::Size photo, double focal_px,
@@ -373,8 +422,8 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
     rep.reason = "empty photo or scan";
     return rep;
   }
-  const cv::Mat refl8 = scan.reflectance_image();
-  const cv::Mat valid = valid_mask(scan);
+  const cv::Mat refl8 = feature_image(scan);
+  const cv::Mat valid = feature_mask(scan);
   const cv::Size grid(scan.cols, scan.rows);
 
   // 1. Rescaling.
@@ -436,7 +485,22 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
 
   // 3. Calibration in RANSAC.
   t0 = Clock::now();
-  Calibration cal = calibrate(pts, photo_bgr.size(), opt, intrinsics);
+  RegistrationOptions o = opt;
+  if (o.assume_camera_on_scanner && !intrinsics) {
+    CameraPrior prior = o.tsai.prior.value_or(CameraPrior{});
+    if (!prior.centre_laser) {
+      prior.centre_laser = Eigen::Vector3d::Zero();
+      prior.centre_sigma_m = o.default_centre_sigma_m;
+    }
+    if (!prior.focal_px) {
+      // Photo pixels per cell over the cell's angle.
+      const GridAngles ga(scan);
+      prior.focal_px = std::sqrt(T.sx * T.sy) / ga.az_step;
+      prior.focal_sigma_rel = o.rescaled_focal_sigma_rel;
+    }
+    o.tsai.prior = prior;
+  }
+  Calibration cal = calibrate(pts, photo_bgr.size(), o, intrinsics);
   rep.times.calibration_s = since(t0);
   rep.ransac_stop = cal.stop;
   rep.ransac_trials = cal.trials;
@@ -450,7 +514,8 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
   TsaiCamera cam = *cal.camera;
   cv::Mat rmask;
   const cv::Mat first = reproject_channel(scan, photo_bgr, cam, 2, &rmask);
-  double med = median_edge_distance(refl8, first, rmask & valid);
+  EdgeAgreement agree = edge_agreement(refl8, first, rmask & valid);
+  double med = agree.median;
   rep.iterations.push_back({static_cast<int>(pts.size()), cal.num_inliers, med, true});
 
   // 4. Iterative calibration (section 5): corners in the reflectance and in
@@ -462,19 +527,26 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
     const cv::Mat mv = m & valid;
     const cv::Mat g_r = gradient_image(refl8, mv), g_rr = gradient_image(rr, mv);
     const auto c_refl = harris_corners(refl8, mv, opt.match);
-    const auto c_rr = harris_corners(rr, mv, opt.match);
+    const auto c_rr = opt.match.iterative_corner_to_corner ? harris_corners(rr, mv, opt.match)
+                                                           : std::vector<cv::Point>{};
     std::vector<Correspondence> next;
     const double rad = opt.match.iterative_radius;
     for (const cv::Point& p : c_refl) {
       double best = 1e9;
       cv::Point bq(-1, -1);
-      for (const cv::Point& q : c_rr) {
-        if (std::abs(q.x - p.x) > rad || std::abs(q.y - p.y) > rad) continue;
+      auto consider = [&](cv::Point q) {
         const double d = dfd(g_r, mv, p, g_rr, mv, q, half);
         if (d >= 0 && d < best) {
           best = d;
           bq = q;
         }
+      };
+      if (opt.match.iterative_corner_to_corner) {
+        for (const cv::Point& q : c_rr)
+          if (std::abs(q.x - p.x) <= rad && std::abs(q.y - p.y) <= rad) consider(q);
+      } else {
+        for (int dy = -int(rad); dy <= int(rad); ++dy)
+          for (int dx = -int(rad); dx <= int(rad); ++dx) consider({p.x + dx, p.y + dy});
       }
       Eigen::Vector3d Xp, Xq;
       if (bq.x < 0 || !cell_point(scan, p, Xp) || !cell_point(scan, bq, Xq)) continue;
@@ -482,16 +554,19 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
       if (!px) continue;
       next.push_back({Xp, *px});
     }
-    Calibration c2 = calibrate(next, photo_bgr.size(), opt, intrinsics);
+    Calibration c2 = calibrate(next, photo_bgr.size(), o, intrinsics);
     if (!c2.camera) break;
     cv::Mat m2;
     const cv::Mat again = reproject_channel(scan, photo_bgr, *c2.camera, 2, &m2);
-    const double med2 = median_edge_distance(refl8, again, m2 & valid);
-    const bool better = med2 >= 0 && (med < 0 || med2 < med - 1e-3);
+    const EdgeAgreement agree2 = edge_agreement(refl8, again, m2 & valid);
+    const double med2 = agree2.median;
+    // The median is coarse (distances between pixels); decide on the capped mean.
+    const bool better = agree2.mean_capped >= 0 && (agree.mean_capped < 0 || agree2.mean_capped < agree.mean_capped - 1e-3);
     rep.iterations.push_back({static_cast<int>(next.size()), c2.num_inliers, med2, better});
     if (!better) break;
     cam = *c2.camera;
     med = med2;
+    agree = agree2;
     rep.inliers = c2.num_inliers;
   }
   rep.times.iterative_s = since(t0);

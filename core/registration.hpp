@@ -22,6 +22,9 @@ namespace scanrig {
 struct MatchOptions {
   double harris_k = 0.04;     // paper 2.2: Weight = 0.04
   double harris_sigma = 1.5;  // Gaussian smoothing of the derivative products (ours)
+  double harris_presmooth = 1.0;   // Gaussian on the image before the Sobel derivatives (ours)
+  double harris_relative_threshold = 1e-4;  // of the strongest response (ours)
+  int corner_grid_cols = 8, corner_grid_rows = 6;  // corners spread over buckets (ours)
   int max_corners = 500;      // strongest corners kept (ours)
   int corner_spacing = 6;     // non-maximum suppression radius, reflectance pixels (ours)
   int template_size = 15;     // dfd window (paper: TemplateSize, value not given)
@@ -32,6 +35,10 @@ struct MatchOptions {
   double displacement_factor = 2.0;
   double displacement_floor = 2.0;
   int iterative_radius = 4;  // section 5: neighbouring corners searched, reflectance pixels
+  // Section 5 matches corners found in both images; with few corners in
+  // the re-projected red channel that starves the recalibration. Ours: search
+  // the whole neighbourhood of each reflectance corner by dfd.
+  bool iterative_corner_to_corner = false;
 };
 
 struct Match {
@@ -44,8 +51,18 @@ struct Match {
 struct RegistrationOptions {
   RescaleOptions rescale;
   MatchOptions match;
-  RansacOptions ransac;  // threshold in photo pixels (paper: 15)
-  TsaiOptions tsai;
+  RansacOptions ransac = [] {
+    RansacOptions r;
+    r.threshold = 8;  // photo pixels; the paper's 15 lets wrong matches bend the lens model
+    return r;
+  }();
+  TsaiOptions tsai;  // tsai.prior: what the rig says about the camera, if anything
+  // Without a prior from the rig, assume the camera rides on the scanner
+  // head (within this distance of the scanner's centre) and that its focal
+  // length is about what the rescaling found (beyond the paper).
+  bool assume_camera_on_scanner = true;
+  double default_centre_sigma_m = 0.5;
+  double rescaled_focal_sigma_rel = 0.2;
   int max_iterations = 6;  // section 5 rounds at most
   double gate_median_edge_px =
       4.0;  // success needs the median edge distance below this (reflectance px)
@@ -105,6 +122,14 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
 // occlusion test); `mask` marks the cells that landed inside the photo.
 cv::Mat reproject_channel(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& camera,
                           int channel, cv::Mat* mask);
+// How well two images of the scan grid agree on edges: from each reflectance
+// edge inside the mask to the nearest edge of the other image, the median
+// (the paper's measure) and the mean capped at 5 px (finer, for decisions).
+struct EdgeAgreement {
+  double median = -1, mean_capped = -1;
+  int edges = 0;
+};
+EdgeAgreement edge_agreement(const cv::Mat& reflectance8, const cv::Mat& other8, const cv::Mat& mask);
 // Median distance (reflectance pixels) from the reflectance edges inside
 // `mask` to the edges of `other` (same grid); -1 with too few edges.
 double median_edge_distance(const cv::Mat& reflectance8, const cv::Mat& other8,

@@ -234,14 +234,25 @@ Eigen::VectorXd pack(const TsaiCamera& c, const Packing& p) {
 }
 
 LmSummary refine(TsaiCamera& cam, std::span<const Correspondence> pts, const Packing& p,
-                 const LmOptions& lm) {
+                 const LmOptions& lm, const std::optional<CameraPrior>& prior) {
   Packing pk = p;
   pk.R0 = cam.R;
   Eigen::VectorXd x = pack(cam, pk);
   const TsaiCamera base = cam;
+  const bool use_centre = prior && prior->centre_laser;
+  const bool use_focal = prior && prior->focal_px && p.intrinsics;
+  const int extra = (use_centre ? 3 : 0) + (use_focal ? 1 : 0);
+  const double w = std::sqrt(double(pts.size()));
   auto residuals = [&](const Eigen::VectorXd& v) {
     const TsaiCamera c = unpack(v, base, pk);
-    Eigen::VectorXd r(2 * pts.size());
+    Eigen::VectorXd r(2 * pts.size() + extra);
+    int k = 2 * static_cast<int>(pts.size());
+    if (use_centre) {
+      const Eigen::Vector3d centre = -c.R.transpose() * c.T;
+      r.segment<3>(k) = w * (centre - *prior->centre_laser) / prior->centre_sigma_m;
+      k += 3;
+    }
+    if (use_focal) r(k) = w * (c.f / *prior->focal_px - 1) / prior->focal_sigma_rel;
     for (size_t i = 0; i < pts.size(); ++i) {
       const auto q = c.project(pts[i].laser);
       if (!q) {
@@ -325,10 +336,30 @@ Result<TsaiResult> calibrate_tsai(std::span<const Correspondence> pts, int width
     Packing p;
     p.principal_point = false;
     p.scale = false;
-    res.refinement = refine(cam, pts, p, opt.lm);
+    res.refinement = refine(cam, pts, p, opt.lm, opt.prior);
     p.principal_point = opt.refine_principal_point;
     p.scale = opt.refine_scale_factor && !coplanar;
-    res.refinement = refine(cam, pts, p, opt.lm);
+    res.refinement = refine(cam, pts, p, opt.lm, opt.prior);
+    // The rig's own prediction as a second start.
+    if (opt.prior && opt.prior->rotation && opt.prior->centre_laser && opt.prior->focal_px) {
+      TsaiCamera alt = cam;
+      alt.R = *opt.prior->rotation;
+      alt.T = -alt.R * *opt.prior->centre_laser;
+      alt.f = *opt.prior->focal_px;
+      alt.kappa1 = 0;
+      alt.sx = 1;
+      alt.cx = cx;
+      alt.cy = cy;
+      Packing q;
+      q.principal_point = false;
+      q.scale = false;
+      refine(alt, pts, q, opt.lm, opt.prior);
+      const LmSummary s2 = refine(alt, pts, p, opt.lm, opt.prior);
+      if (s2.final_cost < res.refinement.final_cost) {
+        cam = alt;
+        res.refinement = s2;
+      }
+    }
   }
   res.rms_px = rms(cam, pts);
   res.message = std::string(coplanar ? "coplanar" : "non-coplanar") + " Tsai on " +
@@ -375,7 +406,7 @@ Result<TsaiResult> calibrate_extrinsics(std::span<const Correspondence> pts, con
   if (opt.refine) {
     Packing p;
     p.intrinsics = false;
-    res.refinement = refine(res.camera, pts, p, opt.lm);
+    res.refinement = refine(res.camera, pts, p, opt.lm, opt.prior);
   }
   res.rms_px = rms(res.camera, pts);
   res.message = "extrinsics (PnP) on " + std::to_string(n) + " points, rms " +

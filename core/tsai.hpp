@@ -6,6 +6,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <optional>
 #include <span>
 #include <string>
 #include <vector>
@@ -23,6 +24,21 @@ struct Correspondence {
 
 enum class TsaiVariant { kAuto, kCoplanar, kNonCoplanar };
 
+// What the rig already says about the camera (beyond the paper). Few,
+// nearly coplanar control points leave focal length and distance to the
+// scene entangled; a camera on the scanner head is known to sit close to the
+// scanner, and its lens roughly known. Each term costs like every point
+// being one pixel off per sigma.
+struct CameraPrior {
+  std::optional<Eigen::Vector3d> centre_laser;  // camera centre, laser frame
+  double centre_sigma_m = 0.05;
+  std::optional<double> focal_px;
+  double focal_sigma_rel = 0.1;
+  // A full starting camera (pan-angle prediction): tried beside Tsai's
+  // linear stage, the better refined result is kept.
+  std::optional<Eigen::Matrix3d> rotation;  // camera_from_laser
+};
+
 struct TsaiOptions {
   TsaiVariant variant = TsaiVariant::kAuto;
   // Coplanar when the smallest singular value of the centred points is below
@@ -31,6 +47,7 @@ struct TsaiOptions {
   bool refine = true;                  // stage 3: nonlinear refinement
   bool refine_principal_point = true;  // include (cx, cy) in it
   bool refine_scale_factor = true;     // include sx (non-coplanar only)
+  std::optional<CameraPrior> prior;
   LmOptions lm;
 };
 

@@ -109,10 +109,23 @@ int run_register(const RegisterArgs& a, std::ostream& out, std::ostream& err) {
                                                    photo->bgr.size()),
                         "search"};
     }
+  }  RegistrationOptions ropt;
+  if (rig) {
+    // The rig's description: the lens, and where the mount puts the camera.
+    CameraPrior prior;
+    prior.focal_px = rig->camera.focal_px;
+    if (a.pan_deg) {
+      const Eigen::Isometry3d pose = camera_from_laser(*a.pan_deg, rig->mount);
+      prior.rotation = pose.linear();
+      prior.centre_laser = -pose.linear().transpose() * pose.translation();
+      prior.centre_sigma_m = 0.05;
+    } else {
+      prior.centre_laser = Eigen::Vector3d::Zero();
+      prior.centre_sigma_m = std::max(0.1, rig->mount.offset_m.norm());
+    }
+    ropt.tsai.prior = prior;
   }
-
-  const RegistrationReport rep =
-      register_photo(scan, photo->bgr, *place, RegistrationOptions{}, intrinsics);
+  const RegistrationReport rep = register_photo(scan, photo->bgr, *place, ropt, intrinsics);
 
   std::error_code ec;
   std::filesystem::create_directories(a.out_dir, ec);

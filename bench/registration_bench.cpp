@@ -1,0 +1,193 @@
+// Registration accuracy against ground truth over many seeded stations, in
+// the three placement modes (user rectangle, pan angle, nothing), with the
+// per-stage times at the paper's resolution. Prints a table, writes JSON.
+// Usage: registration_bench [--stations N] [--photos K] [--modes rect,pan,none] [--json FILE]
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgproc.hpp>
+#include <random>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "core/registration.hpp"
+#include "simulators/station.hpp"
+
+namespace {
+
+using namespace scanrig;
+
+struct Sample {
+  bool success = false;
+  double median_px = 1e9, p95_px = 1e9, rot_deg = 180, centre_m = 1e9, edge_px = -1;
+  StageTimes times;
+  int inliers = 0;
+};
+
+double pct(std::vector<double> v, double q) {
+  if (v.empty()) return NAN;
+  std::sort(v.begin(), v.end());
+  return v[std::min(v.size() - 1, static_cast<size_t>(q * (v.size() - 1) + 0.5))];
+}
+
+// Reprojection error of `est` against `truth` over the scan points the true
+// camera sees (every 3rd cell).
+void score(const Scan& scan, const OpenCvCamera& truth, const TsaiCamera& est, Sample& s) {
+  std::vector<double> e;
+  for (int r = 0; r < scan.rows; r += 3)
+    for (int c = 0; c < scan.cols; c += 3) {
+      if (!scan.valid(r, c)) continue;
+      const cv::Vec3f v = scan.xyz_m(r, c);
+      const Eigen::Vector3d X(v[0], v[1], v[2]);
+      const auto pt = truth.project(X);
+      if (!pt || pt->x() < 0 || pt->y() < 0 || pt->x() >= truth.width || pt->y() >= truth.height) continue;
+      const auto pe = est.project(X);
+      e.push_back(pe ? (*pe - *pt).norm() : 1e6);
+    }
+  s.median_px = pct(e, 0.5);
+  s.p95_px = pct(e, 0.95);
+  s.rot_deg = Eigen::AngleAxisd(est.R * truth.R.transpose()).angle() * 180 / M_PI;
+  s.centre_m = ((-est.R.transpose() * est.T) - truth.centre_laser()).norm();
+}
+
+// The rectangle a user would draw: the bounding box of the photo's true
+// footprint in the reflectance image, off by a few percent.
+cv::Rect2d user_rect(const Scan& scan, const OpenCvCamera& truth, std::mt19937& g) {
+  std::vector<cv::Point2f> pts;
+  for (int r = 0; r < scan.rows; r += 2)
+    for (int c = 0; c < scan.cols; c += 2) {
+      if (!scan.valid(r, c)) continue;
+      const cv::Vec3f v = scan.xyz_m(r, c);
+      const auto p = truth.project({v[0], v[1], v[2]});
+      if (p && p->x() >= 0 && p->y() >= 0 && p->x() < truth.width && p->y() < truth.height)
+        pts.emplace_back(float(c), float(r));
+    }
+  cv::Rect2d b = cv::boundingRect(pts);
+  std::normal_distribution<double> N(0, 0.03);
+  b.x += N(g) * b.width;
+  b.y += N(g) * b.height;
+  b.width *= 1 + N(g);
+  b.height *= 1 + N(g);
+  return b;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  int stations = 30, photos = 12;
+  std::string modes_arg = "rect,pan,none", json_path = "bench-registration.json";
+  for (int i = 1; i + 1 < argc; i += 2) {
+    if (!std::strcmp(argv[i], "--stations")) stations = std::max(1, std::atoi(argv[i + 1]));
+    else if (!std::strcmp(argv[i], "--photos")) photos = std::max(1, std::atoi(argv[i + 1]));
+    else if (!std::strcmp(argv[i], "--modes")) modes_arg = argv[i + 1];
+    else if (!std::strcmp(argv[i], "--json")) json_path = argv[i + 1];
+  }
+  std::vector<std::string> modes;
+  {
+    std::stringstream ss(modes_arg);
+    for (std::string m; std::getline(ss, m, ',');) modes.push_back(m);
+  }
+  std::map<std::string, std::vector<Sample>> results;
+  nlohmann::json per_photo = nlohmann::json::array();
+  for (int k = 0; k < stations; ++k) {
+    sim::StationOptions so;
+    so.seed = 1000 + k;
+    so.photos = photos;
+    so.scene = k % 3 == 2 ? sim::SceneKind::kFarmhouse : sim::SceneKind::kLaboratory;
+    so.mount = k % 4 == 1 ? sim::MountKind::kPortrait : k % 4 == 3 ? sim::MountKind::kSideways : sim::MountKind::kLandscape;
+    const sim::Station st = sim::simulate_station(so);
+    std::mt19937 g(so.seed);
+    for (int p = 0; p < photos; ++p) {
+      const sim::Shot& shot = st.shots[p];
+      for (const std::string& mode : modes) {
+        std::optional<Placement> place;
+        RegistrationOptions ro;
+        CameraPrior prior;
+        prior.focal_px = st.nominal.camera.focal_px;
+        prior.centre_laser = Eigen::Vector3d::Zero();
+        prior.centre_sigma_m = std::max(0.1, st.nominal.mount.offset_m.norm());
+        if (mode == "rect") {
+          place = Placement{PlanarTransform::from_rect(user_rect(st.scan, shot.truth, g), shot.image.size(),
+                                                       -st.nominal.mount.roll_deg * M_PI / 180),
+                            "rect"};
+          ro.tsai.prior = prior;
+        } else if (mode == "pan") {
+          place = predict_placement(st.scan, shot.image.size(), st.nominal.camera.focal_px, st.nominal.mount,
+                                    shot.pan_deg);
+          const Eigen::Isometry3d pose = camera_from_laser(shot.pan_deg, st.nominal.mount);
+          prior.rotation = pose.linear();
+          prior.centre_laser = -pose.linear().transpose() * pose.translation();
+          prior.centre_sigma_m = 0.05;
+          ro.tsai.prior = prior;
+        } else {
+          const auto t0 = std::chrono::steady_clock::now();
+          place = search_placement(st.scan, shot.image);
+          (void)t0;
+        }
+        Sample s;
+        if (place) {
+          const auto t0 = std::chrono::steady_clock::now();
+          const RegistrationReport rep = register_photo(st.scan, shot.image, *place, ro);
+          s.times = rep.times;
+          s.times.total_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+          s.success = rep.success;
+          s.edge_px = rep.median_edge_after_px;
+          s.inliers = rep.inliers;
+          if (rep.camera) score(st.scan, shot.truth, *rep.camera, s);
+        }
+        results[mode].push_back(s);
+        per_photo.push_back({{"station", so.seed}, {"photo", p}, {"mode", mode}, {"success", s.success},
+                             {"median_px", s.median_px}, {"p95_px", s.p95_px}, {"rot_deg", s.rot_deg},
+                             {"centre_m", s.centre_m}, {"edge_px", s.edge_px}, {"inliers", s.inliers}});
+        std::fprintf(stderr, "station %d photo %2d %-4s: %s median %.1f px rot %.2f deg inliers %d\n", so.seed, p,
+                     mode.c_str(), s.success ? "ok  " : "FAIL", s.median_px, s.rot_deg, s.inliers);
+      }
+    }
+  }
+  std::printf("\nRegistration against ground truth: %d stations x %d photos (1850 x 444 scan, 1536 x 1024 photos)\n",
+              stations, photos);
+  std::printf("%-5s %8s %10s %10s %9s %9s %9s %9s | %6s %6s %6s %6s %6s\n", "mode", "success", "median px",
+              "p95 px", "rot deg", "centre m", "edge px", "good<5px", "resc s", "match", "calib", "iter", "total");
+  nlohmann::json summary = nlohmann::json::object();
+  for (const std::string& mode : modes) {
+    const auto& v = results[mode];
+    std::vector<double> med, p95, rot, ctr, edge, tr, tm, tc, ti, tt;
+    int ok = 0, good = 0;
+    for (const Sample& s : v) {
+      ok += s.success;
+      med.push_back(s.median_px);
+      p95.push_back(s.p95_px);
+      rot.push_back(s.rot_deg);
+      ctr.push_back(s.centre_m);
+      if (s.edge_px >= 0) edge.push_back(s.edge_px);
+      good += s.median_px < 5;
+      tr.push_back(s.times.rescale_s);
+      tm.push_back(s.times.matching_s);
+      tc.push_back(s.times.calibration_s);
+      ti.push_back(s.times.iterative_s);
+      tt.push_back(s.times.total_s);
+    }
+    const double n = double(v.size());
+    std::printf("%-5s %7.0f%% %10.2f %10.2f %9.2f %9.3f %9.2f %8.0f%% | %6.2f %6.2f %6.2f %6.2f %6.2f\n", mode.c_str(),
+                100 * ok / n, pct(med, 0.5), pct(p95, 0.5), pct(rot, 0.5), pct(ctr, 0.5), pct(edge, 0.5),
+                100 * good / n, pct(tr, 0.5), pct(tm, 0.5), pct(tc, 0.5), pct(ti, 0.5), pct(tt, 0.5));
+    summary[mode] = {{"photos", v.size()}, {"success_rate", ok / n}, {"good_under_5px_rate", good / n},
+                     {"median_of_median_px", pct(med, 0.5)}, {"p95_of_median_px", pct(med, 0.95)},
+                     {"median_of_p95_px", pct(p95, 0.5)}, {"median_rot_deg", pct(rot, 0.5)},
+                     {"median_centre_m", pct(ctr, 0.5)}, {"median_edge_px", pct(edge, 0.5)},
+                     {"median_times_s", {{"rescaling", pct(tr, 0.5)}, {"matching", pct(tm, 0.5)},
+                                         {"calibration", pct(tc, 0.5)}, {"iterative", pct(ti, 0.5)},
+                                         {"total", pct(tt, 0.5)}}}};
+  }
+  std::printf("(median px: per photo, the median reprojection error against the true camera over the scan points\n"
+              " it sees; table shows the median over photos, and of the per-photo 95th percentiles)\n");
+  std::printf("Paper (Table 1, Pentium III 850 MHz, one photo): rescaling 7 s, matching 4 s, calibration 10 s;\n"
+              " median edge distance 6.15 px after calibration.\n");
+  std::ofstream(json_path) << nlohmann::json{{"summary", summary}, {"photos", per_photo}}.dump(1) << "\n";
+  return 0;
+}
