@@ -24,7 +24,7 @@ using namespace scanrig;
 
 struct Sample {
   bool success = false;
-  double median_px = 1e9, p95_px = 1e9, rot_deg = 180, centre_m = 1e9, edge_px = -1;
+  double median_px = 1e9, p95_px = 1e9, rot_deg = 180, centre_m = 1e9, edge_px = -1, edge_mean = -1, coverage = 0, rms = 0;
   StageTimes times;
   int inliers = 0;
 };
@@ -39,11 +39,15 @@ double pct(std::vector<double> v, double q) {
 // camera sees (every 3rd cell).
 void score(const Scan& scan, const OpenCvCamera& truth, const TsaiCamera& est, Sample& s) {
   std::vector<double> e;
+  const double rmax = 1.02 * truth.max_ideal_radius();
   for (int r = 0; r < scan.rows; r += 3)
     for (int c = 0; c < scan.cols; c += 3) {
       if (!scan.valid(r, c)) continue;
       const cv::Vec3f v = scan.xyz_m(r, c);
       const Eigen::Vector3d X(v[0], v[1], v[2]);
+      // Only what the true camera really sees (no ghosts of the polynomial).
+      const Eigen::Vector3d xc = truth.to_camera(X);
+      if (xc.z() <= 0 || std::hypot(xc.x() / xc.z(), xc.y() / xc.z()) > rmax) continue;
       const auto pt = truth.project(X);
       if (!pt || pt->x() < 0 || pt->y() < 0 || pt->x() >= truth.width || pt->y() >= truth.height) continue;
       const auto pe = est.project(X);
@@ -59,10 +63,13 @@ void score(const Scan& scan, const OpenCvCamera& truth, const TsaiCamera& est, S
 // footprint in the reflectance image, off by a few percent.
 cv::Rect2d user_rect(const Scan& scan, const OpenCvCamera& truth, std::mt19937& g) {
   std::vector<cv::Point2f> pts;
+  const double rmax = 1.02 * truth.max_ideal_radius();
   for (int r = 0; r < scan.rows; r += 2)
     for (int c = 0; c < scan.cols; c += 2) {
       if (!scan.valid(r, c)) continue;
       const cv::Vec3f v = scan.xyz_m(r, c);
+      const Eigen::Vector3d xc = truth.to_camera({v[0], v[1], v[2]});
+      if (xc.z() <= 0 || std::hypot(xc.x() / xc.z(), xc.y() / xc.z()) > rmax) continue;
       const auto p = truth.project({v[0], v[1], v[2]});
       if (p && p->x() >= 0 && p->y() >= 0 && p->x() < truth.width && p->y() < truth.height)
         pts.emplace_back(float(c), float(r));
@@ -138,14 +145,19 @@ int main(int argc, char** argv) {
           s.success = rep.success;
           s.edge_px = rep.median_edge_after_px;
           s.inliers = rep.inliers;
+          s.edge_mean = rep.mean_edge_after_px;
+          s.coverage = rep.inlier_coverage;
+          s.rms = rep.rms_px;
           if (rep.camera) score(st.scan, shot.truth, *rep.camera, s);
         }
         results[mode].push_back(s);
         per_photo.push_back({{"station", so.seed}, {"photo", p}, {"mode", mode}, {"success", s.success},
                              {"median_px", s.median_px}, {"p95_px", s.p95_px}, {"rot_deg", s.rot_deg},
-                             {"centre_m", s.centre_m}, {"edge_px", s.edge_px}, {"inliers", s.inliers}});
-        std::fprintf(stderr, "station %d photo %2d %-4s: %s median %.1f px rot %.2f deg inliers %d\n", so.seed, p,
-                     mode.c_str(), s.success ? "ok  " : "FAIL", s.median_px, s.rot_deg, s.inliers);
+                             {"centre_m", s.centre_m}, {"edge_px", s.edge_px}, {"edge_mean_px", s.edge_mean},
+                             {"coverage", s.coverage}, {"rms_px", s.rms}, {"inliers", s.inliers}});
+        std::fprintf(stderr, "station %d photo %2d %-4s: %s median %.1f px rot %.2f deg inliers %d cover %.2f rms %.2f edge %.2f\n",
+                     so.seed, p, mode.c_str(), s.success ? "ok  " : "FAIL", s.median_px, s.rot_deg, s.inliers, s.coverage,
+                     s.rms, s.edge_mean);
       }
     }
   }

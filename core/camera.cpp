@@ -44,6 +44,24 @@ std::optional<Eigen::Vector2d> OpenCvCamera::project(const Eigen::Vector3d& x_la
   return Eigen::Vector2d(K(0, 0) * d.x() + K(0, 1) * d.y() + K(0, 2), K(1, 1) * d.y() + K(1, 2));
 }
 
+double OpenCvCamera::max_ideal_radius() const {
+  double r = 0;
+  for (double u : {-0.5, width - 0.5})
+    for (double v : {-0.5, height - 0.5}) r = std::max(r, undistort_pixel({u, v}).norm());
+  return r;
+}
+
+std::optional<Eigen::Vector2d> OpenCvCamera::project_in_view(const Eigen::Vector3d& x_laser) const {
+  const Eigen::Vector3d xc = to_camera(x_laser);
+  if (xc.z() <= 1e-9) return std::nullopt;
+  const Eigen::Vector2d xn(xc.x() / xc.z(), xc.y() / xc.z());
+  // Cached per camera would be faster; callers that loop hoist it themselves.
+  if (xn.norm() > 1.02 * max_ideal_radius()) return std::nullopt;
+  const auto p = project(x_laser);
+  if (!p || p->x() < -0.5 || p->y() < -0.5 || p->x() > width - 0.5 || p->y() > height - 0.5) return std::nullopt;
+  return p;
+}
+
 std::optional<double> TsaiCamera::distorted_radius(double ru) const {
   if (kappa1 == 0 || ru == 0) return ru;
   if (kappa1 < 0) {

@@ -27,6 +27,13 @@ struct OpenCvCamera {
   Eigen::Vector2d undistort_pixel(const Eigen::Vector2d& px) const;
   // Laser point -> pixel; nullopt when the point is not in front of the camera.
   std::optional<Eigen::Vector2d> project(const Eigen::Vector3d& x_laser) const;
+  // The pixel where the camera really sees x_laser, or nullopt: behind the
+  // camera, outside the image, or outside the lens's field of view. The
+  // polynomial model folds back far outside the field of view and would put
+  // such points inside the image (ghosts); they are rejected by comparing
+  // the ideal radius with the image corners'.
+  std::optional<Eigen::Vector2d> project_in_view(const Eigen::Vector3d& x_laser) const;
+  double max_ideal_radius() const;  // largest ideal normalised radius of the image corners
   Eigen::Vector3d centre_laser() const { return -R.transpose() * t; }
 };
 

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <functional>
 #include <numbers>
 #include <opencv2/imgproc.hpp>
 
@@ -30,6 +31,10 @@ struct GridAngles {
     az_step = s.cols > 1 ? total / (s.cols - 1) : 1;
     el0 = s.elevation_rad(0, s.cols / 2);
     el_step = s.rows > 1 ? (el0 - s.elevation_rad(s.rows - 1, s.cols / 2)) / (s.rows - 1) : 1;
+  }
+  Eigen::Vector3d direction(const cv::Point2d& cell) const {
+    const double az = az0 - cell.x * az_step, el = el0 - cell.y * el_step;
+    return {std::cos(el) * std::cos(az), std::cos(el) * std::sin(az), std::sin(el)};
   }
   cv::Point2d cell(const Eigen::Vector3d& dir) const {
     const double az = std::atan2(dir.y(), dir.x()),
@@ -162,6 +167,43 @@ double dfd(const cv::Mat& a, const cv::Mat& ma, cv::Point p, const cv::Mat& b, c
     }
   }
   return n < total * 0.6 ? -1 : s / n;
+}
+
+// Sub-cell position of a dfd minimum: a parabola through the minimum and its
+// two neighbours on each axis (unchanged where a neighbour is missing).
+cv::Point2d refine_minimum(const cv::Point& q, double d0, const std::function<double(cv::Point)>& f) {
+  cv::Point2d out(q);
+  const double l = f({q.x - 1, q.y}), r = f({q.x + 1, q.y});
+  if (l >= 0 && r >= 0 && l + r - 2 * d0 > 1e-9) out.x += std::clamp(0.5 * (l - r) / (l + r - 2 * d0), -0.5, 0.5);
+  const double u = f({q.x, q.y - 1}), d = f({q.x, q.y + 1});
+  if (u >= 0 && d >= 0 && u + d - 2 * d0 > 1e-9) out.y += std::clamp(0.5 * (u - d) / (u + d - 2 * d0), -0.5, 0.5);
+  return out;
+}
+
+// The 3D point at a fractional cell, interpolated from its four cells when
+// they lie on one surface (no depth jump); else the nearest cell's.
+bool cell_point_at(const Scan& s, const cv::Point2d& p, Eigen::Vector3d& X) {
+  const int x0 = static_cast<int>(std::floor(p.x)), y0 = static_cast<int>(std::floor(p.y));
+  const double fx = p.x - x0, fy = p.y - y0;
+  if (x0 >= 0 && y0 >= 0 && x0 + 1 < s.cols && y0 + 1 < s.rows && s.valid(y0, x0) && s.valid(y0, x0 + 1) &&
+      s.valid(y0 + 1, x0) && s.valid(y0 + 1, x0 + 1)) {
+    const float r00 = s.range_m(y0, x0), r01 = s.range_m(y0, x0 + 1), r10 = s.range_m(y0 + 1, x0),
+                r11 = s.range_m(y0 + 1, x0 + 1);
+    const float lo = std::min({r00, r01, r10, r11}), hi = std::max({r00, r01, r10, r11});
+    if (hi - lo < 0.05f * lo + 0.05f) {
+      auto P = [&](int r, int c) {
+        const cv::Vec3f v = s.xyz_m(r, c);
+        return Eigen::Vector3d(v[0], v[1], v[2]);
+      };
+      X = (1 - fy) * ((1 - fx) * P(y0, x0) + fx * P(y0, x0 + 1)) + fy * ((1 - fx) * P(y0 + 1, x0) + fx * P(y0 + 1, x0 + 1));
+      return true;
+    }
+  }
+  const int cx = static_cast<int>(std::lround(p.x)), cy = static_cast<int>(std::lround(p.y));
+  if (cx < 0 || cy < 0 || cx >= s.cols || cy >= s.rows || !s.valid(cy, cx)) return false;
+  const cv::Vec3f v = s.xyz_m(cy, cx);
+  X = {v[0], v[1], v[2]};
+  return true;
 }
 
 bool cell_point(const Scan& s, cv::Point p, Eigen::Vector3d& X) {
@@ -464,7 +506,8 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
       }
     if (best > 1) continue;
     from.emplace_back(p);
-    at.emplace_back(bq);
+    at.push_back(refine_minimum(
+        bq, best, [&](cv::Point q) { return dfd(g_refl, both, p, g_photo, wmask, q, half); }));
     score.push_back(best);
   }
   rep.matches_raw = static_cast<int>(at.size());
@@ -492,11 +535,24 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
       prior.centre_laser = Eigen::Vector3d::Zero();
       prior.centre_sigma_m = o.default_centre_sigma_m;
     }
+    const GridAngles ga(scan);
     if (!prior.focal_px) {
       // Photo pixels per cell over the cell's angle.
-      const GridAngles ga(scan);
       prior.focal_px = std::sqrt(T.sx * T.sy) / ga.az_step;
       prior.focal_sigma_rel = o.rescaled_focal_sigma_rel;
+    }
+    if (!prior.rotation) {
+      // The rescaled transform says where the photo looks: its centre's
+      // direction and which way its x axis runs in the panorama.
+      const double w = photo_bgr.cols, h = photo_bgr.rows;
+      const Eigen::Vector3d z = ga.direction(T.to_reflectance({w / 2, h / 2})).normalized();
+      Eigen::Vector3d x = ga.direction(T.to_reflectance({w / 2 + w / 8, h / 2})) - z;
+      x = (x - x.dot(z) * z).normalized();
+      Eigen::Matrix3d R;
+      R.row(0) = x.transpose();
+      R.row(1) = z.cross(x).transpose();
+      R.row(2) = z.transpose();
+      if (R.allFinite()) prior.rotation = R;
     }
     o.tsai.prior = prior;
   }
@@ -512,6 +568,8 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
   rep.inlier_mask = cal.inliers;
   rep.inliers = cal.num_inliers;
   TsaiCamera cam = *cal.camera;
+  std::vector<Correspondence> final_pts = pts;  // the accepted calibration's control points
+  std::vector<uint8_t> final_mask = cal.inliers;
   cv::Mat rmask;
   const cv::Mat first = reproject_channel(scan, photo_bgr, cam, 2, &rmask);
   EdgeAgreement agree = edge_agreement(refl8, first, rmask & valid);
@@ -549,7 +607,10 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
           for (int dx = -int(rad); dx <= int(rad); ++dx) consider({p.x + dx, p.y + dy});
       }
       Eigen::Vector3d Xp, Xq;
-      if (bq.x < 0 || !cell_point(scan, p, Xp) || !cell_point(scan, bq, Xq)) continue;
+      if (bq.x < 0 || !cell_point(scan, p, Xp)) continue;
+      const cv::Point2d qs =
+          refine_minimum(bq, best, [&](cv::Point q) { return dfd(g_r, mv, p, g_rr, mv, q, half); });
+      if (!cell_point_at(scan, qs, Xq)) continue;
       const auto px = cam.project(Xq);
       if (!px) continue;
       next.push_back({Xp, *px});
@@ -567,19 +628,31 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
     cam = *c2.camera;
     med = med2;
     agree = agree2;
+    final_pts = next;
+    final_mask = c2.inliers;
     rep.inliers = c2.num_inliers;
   }
   rep.times.iterative_s = since(t0);
   rep.camera = cam;
   rep.exported = to_opencv(cam);
   rep.median_edge_after_px = med;
+  rep.mean_edge_after_px = agree.mean_capped;
   {
     std::vector<Correspondence> in;
-    for (size_t i = 0; i < pts.size(); ++i)
-      if (rep.inlier_mask[i]) in.push_back(pts[i]);
+    for (size_t i = 0; i < final_pts.size(); ++i)
+      if (final_mask[i]) in.push_back(final_pts[i]);
     double s = 0;
-    for (const auto& c : in) s += std::pow(reprojection_error(cam, c), 2);
+    std::vector<cv::Point2f> hull_pts;
+    for (const auto& c : in) {
+      s += std::pow(reprojection_error(cam, c), 2);
+      hull_pts.emplace_back(float(c.pixel.x()), float(c.pixel.y()));
+    }
     rep.rms_px = in.empty() ? 0 : std::sqrt(s / in.size());
+    if (hull_pts.size() >= 3) {
+      std::vector<cv::Point2f> hull;
+      cv::convexHull(hull_pts, hull);
+      rep.inlier_coverage = cv::contourArea(hull) / (double(photo_bgr.cols) * photo_bgr.rows);
+    }
   }
   // 5. Quality gate.
   if (med < 0) {
@@ -587,6 +660,15 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
   } else if (rep.inliers < opt.gate_min_inliers) {
     rep.reason = "too few inliers (" + std::to_string(rep.inliers) + " < " +
                  std::to_string(opt.gate_min_inliers) + ")";
+  } else if (rep.inlier_coverage < opt.gate_min_coverage) {
+    rep.reason = "control points cover only " + std::to_string(int(100 * rep.inlier_coverage)) +
+                 "% of the photo (gate " + std::to_string(int(100 * opt.gate_min_coverage)) + "%)";
+  } else if (rep.rms_px > opt.gate_max_rms_px) {
+    rep.reason = "reprojection rms " + std::to_string(rep.rms_px) + " px above the gate of " +
+                 std::to_string(opt.gate_max_rms_px) + " px";
+  } else if (agree.mean_capped > opt.gate_mean_edge_px) {
+    rep.reason = "mean edge distance " + std::to_string(agree.mean_capped) + " px above the gate of " +
+                 std::to_string(opt.gate_mean_edge_px) + " px";
   } else if (med > opt.gate_median_edge_px) {
     rep.reason = "median edge distance " + std::to_string(med) + " px above the gate of " +
                  std::to_string(opt.gate_median_edge_px) + " px (photo of another place?)";

@@ -67,6 +67,11 @@ struct RegistrationOptions {
   double gate_median_edge_px =
       4.0;  // success needs the median edge distance below this (reflectance px)
   int gate_min_inliers = 15;
+  // The camera is trusted only where its control points were: a calibration
+  // from one corner of the photo extrapolates badly (beyond the paper).
+  double gate_min_coverage = 0.25;
+  double gate_max_rms_px = 6.0;
+  double gate_mean_edge_px = 1.0;  // capped mean edge distance (reflectance px)
 };
 
 // Where the photo is expected in the reflectance image.
@@ -99,6 +104,8 @@ struct RegistrationReport {
   int ransac_trials = 0;
   double median_edge_before_px = -1;  // after rescaling, before calibration
   double median_edge_after_px = -1;   // with the final camera
+  double mean_edge_after_px = -1;     // the same, mean capped at 5 px
+  double inlier_coverage = 0;         // convex hull of the inliers / photo area
   double rms_px = 0;
   std::vector<IterationReport> iterations;
   StageTimes times;
