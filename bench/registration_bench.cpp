@@ -131,15 +131,12 @@ int main(int argc, char** argv) {
           prior.centre_laser = -pose.linear().transpose() * pose.translation();
           prior.centre_sigma_m = 0.05;
           ro.tsai.prior = prior;
-        } else {
-          const auto t0 = std::chrono::steady_clock::now();
-          place = search_placement(st.scan, shot.image);
-          (void)t0;
         }
         Sample s;
-        if (place) {
+        if (place || mode == "none") {
           const auto t0 = std::chrono::steady_clock::now();
-          const RegistrationReport rep = register_photo(st.scan, shot.image, *place, ro);
+          const RegistrationReport rep = mode == "none" ? register_photo_anywhere(st.scan, shot.image, ro)
+                                                        : register_photo(st.scan, shot.image, *place, ro);
           s.times = rep.times;
           s.times.total_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
           s.success = rep.success;

@@ -383,14 +383,16 @@ std::optional<Placement> predict_placement(const Scan& scan, cv::Size photo, dou
   return p;
 }
 
-std::optional<Placement> search_placement(const Scan& scan, const cv::Mat& photo_bgr,
-                                          const RescaleOptions& ropt) {
+std::vector<Placement> search_placements(const Scan& scan, const cv::Mat& photo_bgr, int candidates,
+                                         const RescaleOptions& ropt) {
   const cv::Mat refl8 = scan.reflectance_image();
   const GridAngles grid(scan);
   const double scale = 0.25;  // coarse level
   cv::Mat refl_small, photo_grey;
   cv::resize(refl8, refl_small, cv::Size(), scale, scale, cv::INTER_AREA);
   const cv::Mat e_refl = auto_canny(refl_small, ropt.edge_fraction, ropt.canny_low_ratio);
+  cv::Mat refl_dist;
+  cv::distanceTransform(e_refl == 0, refl_dist, cv::DIST_L2, 3);
   cv::cvtColor(photo_bgr, photo_grey, cv::COLOR_BGR2GRAY);
   const cv::Size ps = photo_bgr.size();
   struct Cand {
@@ -408,8 +410,13 @@ std::optional<Placement> search_placement(const Scan& scan, const cv::Mat& photo
       const double sxy = f * grid.az_step;  // photo px per cell near the centre
       cv::Mat small, dist;
       cv::resize(photo_grey, small, cv::Size(), scale / sxy, scale / sxy, cv::INTER_AREA);
-      cv::distanceTransform(auto_canny(small, ropt.edge_fraction, ropt.canny_low_ratio) == 0, dist,
-                            cv::DIST_L2, 3);
+      const cv::Mat e_small = auto_canny(small, ropt.edge_fraction, ropt.canny_low_ratio);
+      cv::distanceTransform(e_small == 0, dist, cv::DIST_L2, 3);
+      // Photo edges in full photo pixels, for the backward term.
+      std::vector<cv::Point2f> photo_edges;
+      for (int r = 0; r < e_small.rows; ++r)
+        for (int c = 0; c < e_small.cols; ++c)
+          if (e_small.at<uint8_t>(r, c)) photo_edges.emplace_back(float(c * sxy / scale), float(r * sxy / scale));
       // Edges within the photo's possible band, at the coarse level.
       const double along =
           across * (turned ? double(ps.width) / ps.height : double(ps.height) / ps.width);
@@ -428,9 +435,23 @@ std::optional<Placement> search_placement(const Scan& scan, const cv::Mat& photo
           for (int r = roi.y; r < roi.y + roi.height; ++r)
             for (int c = roi.x; c < roi.x + roi.width; ++c)
               if (e_refl.at<uint8_t>(r, c)) pts.emplace_back(float(c), float(r));
-          const double cost =
-              chamfer_cost(pts, dist, t, scale / sxy, ropt.distance_cap_px * scale, 0.3);
-          if (cost < 0) continue;
+          const double cap = ropt.distance_cap_px * scale;
+          const double fwd = chamfer_cost(pts, dist, t, scale / sxy, cap, 0.3);
+          if (fwd < 0) continue;
+          double bwd = 0;
+          int nb = 0;
+          for (const cv::Point2f& q : photo_edges) {
+            const cv::Point2d p = t.to_reflectance(q);
+            const int c = int(std::lround(p.x)), r = int(std::lround(p.y));
+            // Photo edges beyond the scan's ends cost the cap: no evidence.
+            const float d = (c < 0 || r < 0 || c >= refl_dist.cols || r >= refl_dist.rows)
+                                ? float(cap)
+                                : std::min(refl_dist.at<float>(r, c), float(cap));
+            bwd += d;
+            ++nb;
+          }
+          if (nb < 20) continue;
+          const double cost = 0.5 * (fwd + bwd / nb);
           PlanarTransform full = t;
           full.rect_centre = {cc, rr};
           full.sx = full.sy = sxy;
@@ -438,20 +459,55 @@ std::optional<Placement> search_placement(const Scan& scan, const cv::Mat& photo
         }
     }
   }
-  if (cands.empty()) return std::nullopt;
+  std::vector<Placement> out;
+  if (cands.empty()) return out;
   std::sort(cands.begin(), cands.end(),
             [](const Cand& a, const Cand& b) { return a.cost < b.cost; });
-  // Refine the best few and keep the one whose edges agree best.
-  std::optional<Placement> best;
-  double best_cost = 1e9;
-  for (size_t i = 0; i < std::min<size_t>(6, cands.size()); ++i) {
-    const RescaleResult rr = rescale(refl8, photo_bgr, cands[i].t, ropt);
-    if (rr.mean_distance_after_px > 0 && rr.mean_distance_after_px < best_cost) {
-      best_cost = rr.mean_distance_after_px;
-      best = Placement{rr.transform, "search"};
-    }
+  // The best few distinct places (repeated structure makes neighbours of a
+  // good place score well too), each refined by the rescaling.
+  std::vector<Cand> picked;
+  for (const Cand& c : cands) {
+    if (static_cast<int>(picked.size()) >= candidates) break;
+    bool distinct = true;
+    for (const Cand& p : picked)
+      if (cv::norm(c.t.rect_centre - p.t.rect_centre) < 0.25 * ps.width / c.t.sx) distinct = false;
+    if (distinct) picked.push_back(c);
   }
-  return best;
+  for (const Cand& c : picked) {
+    const RescaleResult rr = rescale(refl8, photo_bgr, c.t, ropt);
+    if (rr.mean_distance_after_px > 0) out.push_back(Placement{rr.transform, "search"});
+  }
+  return out;
+}
+
+std::optional<Placement> search_placement(const Scan& scan, const cv::Mat& photo_bgr,
+                                          const RescaleOptions& ropt) {
+  const auto all = search_placements(scan, photo_bgr, 1, ropt);
+  if (all.empty()) return std::nullopt;
+  return all.front();
+}
+
+RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& photo_bgr,
+                                           const RegistrationOptions& options,
+                                           const std::optional<TsaiCamera>& intrinsics,
+                                           int candidates) {
+  // Each candidate place through the whole pipeline; the gate and the edge
+  // agreement pick the winner.
+  std::optional<RegistrationReport> best;
+  for (const Placement& p : search_placements(scan, photo_bgr, candidates, options.rescale)) {
+    RegistrationReport r = register_photo(scan, photo_bgr, p, options, intrinsics);
+    auto key = [](const RegistrationReport& x) {
+      return std::make_tuple(x.success ? 0 : 1, x.mean_edge_after_px < 0 ? 1e9 : x.mean_edge_after_px);
+    };
+    if (!best || key(r) < key(*best)) best = std::move(r);
+    if (best->success && best->mean_edge_after_px >= 0 && best->mean_edge_after_px < 0.5) break;
+  }
+  if (!best) {
+    RegistrationReport r;
+    r.reason = "no place in the panorama matches the photo's edges";
+    return r;
+  }
+  return *best;
 }
 
 RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,

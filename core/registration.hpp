@@ -116,7 +116,11 @@ struct RegistrationReport {
 // Predicted placement from the rig's nominal camera at a pan angle.
 std::optional<Placement> predict_placement(const Scan& scan, cv::Size photo_size, double focal_px,
                                            const CameraMount& mount, double pan_deg);
-// The photo's area found by a coarse search over the whole panorama.
+// The photo's area found by a coarse search over the whole panorama: the
+// best `candidates` distinct places (field of view 40-70 degrees, upright or
+// turned 90 degrees), each refined by the rescaling.
+std::vector<Placement> search_placements(const Scan& scan, const cv::Mat& photo_bgr, int candidates,
+                                         const RescaleOptions& options = {});
 std::optional<Placement> search_placement(const Scan& scan, const cv::Mat& photo_bgr,
                                           const RescaleOptions& options = {});
 
@@ -124,6 +128,13 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
                                   const Placement& placement,
                                   const RegistrationOptions& options = {},
                                   const std::optional<TsaiCamera>& intrinsics = std::nullopt);
+
+// With no placement at all: registers the photo at each searched candidate
+// place and keeps the best (a passing gate first, then edge agreement).
+RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& photo_bgr,
+                                           const RegistrationOptions& options = {},
+                                           const std::optional<TsaiCamera>& intrinsics = std::nullopt,
+                                           int candidates = 6);
 
 // The photo's channel re-projected into the scan grid by `camera` (no
 // occlusion test); `mask` marks the cells that landed inside the photo.

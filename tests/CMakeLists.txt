@@ -14,6 +14,9 @@ scanrig_test(core_tests LABEL unit
   SOURCES core/test_camera.cpp core/test_ptx.cpp core/test_camera_io.cpp core/test_scan.cpp
           core/test_tsai.cpp
   LIBS scanrig_core)
+scanrig_test(registration_tests LABEL unit
+  SOURCES core/test_registration.cpp
+  LIBS scanrig_core scanrig_sim)
 scanrig_test(config_tests LABEL unit
   SOURCES config/test_rig_config.cpp
   LIBS scanrig_config)

@@ -102,14 +102,9 @@ int run_register(const RegisterArgs& a, std::ostream& out, std::ostream& err) {
     place =
         predict_placement(scan, photo->bgr.size(), rig->camera.focal_px, rig->mount, *a.pan_deg);
     if (!place) return bad("cannot predict the photo's area from the pan angle");
-  } else {
-    place = search_placement(scan, photo->bgr);
-    if (!place) {
-      place = Placement{PlanarTransform::from_rect({0, 0, double(scan.cols), double(scan.rows)},
-                                                   photo->bgr.size()),
-                        "search"};
-    }
-  }  RegistrationOptions ropt;
+  }
+
+  RegistrationOptions ropt;
   if (rig) {
     // The rig's description: the lens, and where the mount puts the camera.
     CameraPrior prior;
@@ -125,7 +120,9 @@ int run_register(const RegisterArgs& a, std::ostream& out, std::ostream& err) {
     }
     ropt.tsai.prior = prior;
   }
-  const RegistrationReport rep = register_photo(scan, photo->bgr, *place, ropt, intrinsics);
+  // Without a rectangle or a pan angle: search the panorama.
+  const RegistrationReport rep = place ? register_photo(scan, photo->bgr, *place, ropt, intrinsics)
+                                       : register_photo_anywhere(scan, photo->bgr, ropt, intrinsics);
 
   std::error_code ec;
   std::filesystem::create_directories(a.out_dir, ec);

@@ -6,6 +6,8 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
+#include <string>
 
 namespace {
 
@@ -65,6 +67,43 @@ TEST(Cli, BadInputExitsTwoWithOneClearLine) {
   EXPECT_NE(r.out.find(toml + ":2: key 'camera.width'"), std::string::npos) << r.out;
   r = run(std::string(SCANRIG_SIM_BIN) + " station --photos 0 -o " + kDir);
   EXPECT_NE(r.code, 0);
+}
+
+}  // namespace
+
+namespace {
+
+const std::string kRegDir = (std::filesystem::temp_directory_path() / "scanrig_cli_register").string();
+
+TEST(CliRegister, RegistersAStationPhotoAndReportsIt) {
+  std::filesystem::remove_all(kRegDir);
+  Result r = run(std::string(SCANRIG_SIM_BIN) + " station --seed 1000 --photos 12 -o " + kRegDir + "/st");
+  ASSERT_EQ(r.code, 0) << r.out;
+  std::ifstream meta(kRegDir + "/st/photos/01.json");
+  std::string text((std::istreambuf_iterator<char>(meta)), std::istreambuf_iterator<char>());
+  const auto at = text.find("\"pan_deg\":");
+  ASSERT_NE(at, std::string::npos);
+  const double pan = std::stod(text.substr(at + 10));
+  const std::string base = std::string(SCANRIG_BIN) + " register " + kRegDir + "/st/scan.ptx " + kRegDir +
+                           "/st/photos/01.png --config " + kRegDir + "/st/rig.toml";
+  r = run(base + " --pan-deg " + std::to_string(pan) + " -o " + kRegDir + "/out");
+  EXPECT_EQ(r.code, 0) << r.out;
+  for (const char* f : {"camera.yml", "report.json", "edges_initial.png", "edges_rescaled.png",
+                        "edges_calibrated.png", "matches.png"})
+    EXPECT_TRUE(std::filesystem::exists(kRegDir + "/out/" + f)) << f;
+  r = run(std::string(SCANRIG_BIN) + " info " + kRegDir + "/out/camera.yml");
+  EXPECT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("success 1"), std::string::npos) << r.out;
+  // Bad input: exit 2 with one line naming the problem.
+  r = run(base + " --rect 10,20,-5,4 -o " + kRegDir + "/bad");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("--rect"), std::string::npos) << r.out;
+  r = run(std::string(SCANRIG_BIN) + " register " + kRegDir + "/st/scan.ptx " + kRegDir +
+          "/st/photos/01.png --pan-deg 30 -o " + kRegDir + "/bad");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("--config"), std::string::npos) << r.out;
+  r = run(base + " --intrinsics " + kRegDir + "/st/rig.toml -o " + kRegDir + "/bad");
+  EXPECT_EQ(r.code, 2) << r.out;
 }
 
 }  // namespace

@@ -1,0 +1,143 @@
+// The registration pipeline on simulated stations: it must find the camera
+// the simulator used, and refuse photos it cannot place.
+#include <gtest/gtest.h>
+
+#include <opencv2/imgproc.hpp>
+
+#include "core/registration.hpp"
+#include "simulators/station.hpp"
+
+namespace scanrig {
+namespace {
+
+// Median reprojection error against the truth over the scan points it sees.
+double median_error(const Scan& scan, const OpenCvCamera& truth, const TsaiCamera& est) {
+  std::vector<double> e;
+  for (int r = 0; r < scan.rows; r += 4)
+    for (int c = 0; c < scan.cols; c += 4) {
+      if (!scan.valid(r, c)) continue;
+      const cv::Vec3f v = scan.xyz_m(r, c);
+      const Eigen::Vector3d X(v[0], v[1], v[2]);
+      const auto pt = truth.project_in_view(X);
+      if (!pt) continue;
+      const auto pe = est.project(X);
+      e.push_back(pe ? (*pe - *pt).norm() : 1e6);
+    }
+  if (e.empty()) return 1e9;
+  std::nth_element(e.begin(), e.begin() + e.size() / 2, e.end());
+  return e[e.size() / 2];
+}
+
+class Registration : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    sim::StationOptions o;
+    o.seed = 1000;  // a laboratory; photos 1 and 2 register in bench/ (pan mode)
+    o.photos = 12;
+    station_ = new sim::Station(sim::simulate_station(o));
+  }
+  static void TearDownTestSuite() { delete station_; }
+  static RegistrationOptions with_rig_prior(const sim::Station& st, double pan_deg) {
+    RegistrationOptions ro;
+    CameraPrior prior;
+    prior.focal_px = st.nominal.camera.focal_px;
+    const Eigen::Isometry3d pose = camera_from_laser(pan_deg, st.nominal.mount);
+    prior.rotation = pose.linear();
+    prior.centre_laser = -pose.linear().transpose() * pose.translation();
+    ro.tsai.prior = prior;
+    return ro;
+  }
+  static sim::Station* station_;
+};
+sim::Station* Registration::station_ = nullptr;
+
+TEST_F(Registration, FindsTheTrueCameraFromThePanAngle) {
+  const sim::Station& st = *station_;
+  for (int k : {1, 2}) {
+    const sim::Shot& shot = st.shots[k];
+    const auto place =
+        predict_placement(st.scan, shot.image.size(), st.nominal.camera.focal_px, st.nominal.mount, shot.pan_deg);
+    ASSERT_TRUE(place);
+    const RegistrationReport rep = register_photo(st.scan, shot.image, *place, with_rig_prior(st, shot.pan_deg));
+    EXPECT_TRUE(rep.success) << rep.reason;
+    ASSERT_TRUE(rep.camera) << rep.reason;
+    EXPECT_LT(median_error(st.scan, shot.truth, *rep.camera), 3.0) << "photo " << k;
+    // Better than the rescaling alone, and than the paper's 6.15 px.
+    EXPECT_GE(rep.median_edge_after_px, 0);
+    EXPECT_LT(rep.median_edge_after_px, 6.15);
+    EXPECT_GT(rep.inliers, 30);
+    EXPECT_GE(rep.iterations.size(), 2u);
+    EXPECT_FALSE(rep.rescale.history.empty());
+    EXPECT_LE(rep.exported->max_residual_px, 0.05);
+  }
+}
+
+TEST_F(Registration, RefusesABlankPhoto) {
+  const sim::Station& st = *station_;
+  const sim::Shot& shot = st.shots[1];
+  const cv::Mat blank(shot.image.size(), CV_8UC3, cv::Scalar(128, 128, 128));
+  const auto place =
+      predict_placement(st.scan, blank.size(), st.nominal.camera.focal_px, st.nominal.mount, shot.pan_deg);
+  ASSERT_TRUE(place);
+  const RegistrationReport rep = register_photo(st.scan, blank, *place, with_rig_prior(st, shot.pan_deg));
+  EXPECT_FALSE(rep.success);
+  EXPECT_NE(rep.reason.find("edges"), std::string::npos) << rep.reason;
+}
+
+TEST_F(Registration, RefusesAPhotoOfAnotherPlace) {
+  const sim::Station& st = *station_;
+  sim::StationOptions o;
+  o.seed = 77;  // another place
+  o.photos = 3;
+  o.scene = sim::SceneKind::kFarmhouse;
+  const sim::Station other = sim::simulate_station(o);
+  int accepted = 0;
+  for (int k = 0; k < 3; ++k) {
+    const double pan = st.shots[1 + 3 * k].pan_deg;
+    const cv::Mat& image = other.shots[k].image;
+    const auto place =
+        predict_placement(st.scan, image.size(), st.nominal.camera.focal_px, st.nominal.mount, pan);
+    ASSERT_TRUE(place);
+    const RegistrationReport rep = register_photo(st.scan, image, *place, with_rig_prior(st, pan));
+    accepted += rep.success;
+    EXPECT_FALSE(rep.reason.empty());
+  }
+  EXPECT_EQ(accepted, 0);
+}
+
+TEST(Rescale, RecoversAKnownPlanarTransform) {
+  // A "photo" made from the reflectance image itself by a known transform:
+  // rescaling from a rough rectangle must land on it.
+  sim::StationOptions o;
+  o.seed = 3;
+  o.photos = 1;
+  o.render_photos = false;
+  const sim::Station st = sim::simulate_station(o);
+  const cv::Mat refl = st.scan.reflectance_image();
+  PlanarTransform truth = PlanarTransform::from_rect({600, 120, 300, 200}, {1200, 800}, 0.03);
+  truth.tx = 12;
+  truth.ty = -9;
+  cv::Mat mx(800, 1200, CV_32F), my(800, 1200, CV_32F);
+  for (int v = 0; v < 800; ++v)
+    for (int u = 0; u < 1200; ++u) {
+      const cv::Point2d p = truth.to_reflectance({double(u), double(v)});
+      mx.at<float>(v, u) = float(p.x);
+      my.at<float>(v, u) = float(p.y);
+    }
+  cv::Mat photo, photo3;
+  cv::remap(refl, photo, mx, my, cv::INTER_LINEAR);
+  cv::cvtColor(photo, photo3, cv::COLOR_GRAY2BGR);
+  const PlanarTransform start = PlanarTransform::from_rect({590, 110, 320, 215}, {1200, 800});
+  const RescaleResult r = rescale(refl, photo3, start);
+  ASSERT_GT(r.mean_distance_after_px, 0) << r.message;
+  EXPECT_LT(r.mean_distance_after_px, r.mean_distance_before_px);
+  // Compare where both put the photo's corners in the reflectance image.
+  double worst = 0;
+  for (const cv::Point2d q : {cv::Point2d(0, 0), {1200, 0}, {0, 800}, {1200, 800}})
+    worst = std::max(worst, cv::norm(r.transform.to_reflectance(q) - truth.to_reflectance(q)));
+  EXPECT_LT(worst, 1.5) << r.message;
+  EXPECT_FALSE(r.history.empty());
+}
+
+}  // namespace
+}  // namespace scanrig
