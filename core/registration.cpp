@@ -55,26 +55,6 @@ cv::Mat channel_of(const cv::Mat& bgr, int ch) {
 }
 
 // The photo's channel warped into the reflectance grid by the planar transform.
-cv::Mat warp_to_reflectance(const cv::Mat& photo1, const PlanarTransform& t, cv::Size grid,
-                            cv::Mat* mask) {
-  cv::Mat mx(grid, CV_32F), my(grid, CV_32F);
-  *mask = cv::Mat::zeros(grid, CV_8U);
-  for (int r = 0; r < grid.height; ++r)
-    for (int c = 0; c < grid.width; ++c) {
-      const cv::Point2d q = t.to_photo({double(c), double(r)});
-      mx.at<float>(r, c) = float(q.x);
-      my.at<float>(r, c) = float(q.y);
-      if (q.x >= 0 && q.y >= 0 && q.x <= photo1.cols - 1 && q.y <= photo1.rows - 1)
-        mask->at<uint8_t>(r, c) = 255;
-    }
-  cv::Mat out;
-  // Photo pixels are far smaller than cells: average before sampling.
-  cv::Mat smooth;
-  const double sigma = 0.5 * std::sqrt(t.sx * t.sy);
-  cv::GaussianBlur(photo1, smooth, cv::Size(0, 0), std::max(0.5, sigma));
-  cv::remap(smooth, out, mx, my, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(0));
-  return out;
-}
 
 // Gradient magnitude scaled by its 95th percentile inside the mask, clamped to 1.
 cv::Mat gradient_image(const cv::Mat& img8, const cv::Mat& mask) {
@@ -305,6 +285,28 @@ Calibration calibrate(const std::vector<Correspondence>& pts, cv::Size photo,
 
 }  // namespace
 
+// The photo's channel warped into the reflectance grid by the planar transform.
+cv::Mat warp_to_reflectance(const cv::Mat& photo1, const PlanarTransform& t, cv::Size grid,
+                            cv::Mat* mask) {
+  cv::Mat mx(grid, CV_32F), my(grid, CV_32F);
+  *mask = cv::Mat::zeros(grid, CV_8U);
+  for (int r = 0; r < grid.height; ++r)
+    for (int c = 0; c < grid.width; ++c) {
+      const cv::Point2d q = t.to_photo({double(c), double(r)});
+      mx.at<float>(r, c) = float(q.x);
+      my.at<float>(r, c) = float(q.y);
+      if (q.x >= 0 && q.y >= 0 && q.x <= photo1.cols - 1 && q.y <= photo1.rows - 1)
+        mask->at<uint8_t>(r, c) = 255;
+    }
+  cv::Mat out;
+  // Photo pixels are far smaller than cells: average before sampling.
+  cv::Mat smooth;
+  const double sigma = 0.5 * std::sqrt(t.sx * t.sy);
+  cv::GaussianBlur(photo1, smooth, cv::Size(0, 0), std::max(0.5, sigma));
+  cv::remap(smooth, out, mx, my, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(0));
+  return out;
+}
+
 cv::Mat reproject_channel(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& cam,
                           int channel, cv::Mat* mask) {
   const cv::Mat ch = channel_of(photo_bgr, channel);
@@ -384,7 +386,7 @@ std::optional<Placement> predict_placement(const Scan& scan, cv::Size photo, dou
 }
 
 std::vector<Placement> search_placements(const Scan& scan, const cv::Mat& photo_bgr, int candidates,
-                                         const RescaleOptions& ropt) {
+                                         const RescaleOptions& ropt, std::optional<double> known_focal_px) {
   const cv::Mat refl8 = scan.reflectance_image();
   const GridAngles grid(scan);
   const double scale = 0.25;  // coarse level
@@ -400,14 +402,21 @@ std::vector<Placement> search_placements(const Scan& scan, const cv::Mat& photo_
     PlanarTransform t;
   };
   std::vector<Cand> cands;
-  for (double hfov_deg : {40.0, 55.0, 70.0}) {
+  std::vector<double> fovs{40.0, 55.0, 70.0};
+  if (known_focal_px) fovs = {2 * std::atan(ps.width / (2 * *known_focal_px)) * 180 / std::numbers::pi};
+  for (double hfov_deg : fovs) {
     for (double angle : {0.0, std::numbers::pi / 2, -std::numbers::pi / 2}) {
       const bool turned = angle != 0;
-      // Width of the photo's horizontal extent in the panorama, in cells.
-      const double across = hfov_deg * std::numbers::pi / 180 / grid.az_step;
-      const double f =
-          (turned ? ps.height : ps.width) / 2.0 / std::tan(hfov_deg * std::numbers::pi / 360);
-      const double sxy = f * grid.az_step;  // photo px per cell near the centre
+      const double f = ps.width / 2.0 / std::tan(hfov_deg * std::numbers::pi / 360);
+      // The photo's extent in the panorama, in cells (cells need not be square).
+      const double w_rad = 2 * std::atan((turned ? ps.height : ps.width) / (2 * f));
+      const double h_rad = 2 * std::atan((turned ? ps.width : ps.height) / (2 * f));
+      const double across = w_rad / grid.az_step;
+      const double along_cells = h_rad / grid.el_step;
+      // Photo pixels per cell near the centre, along the photo's own axes.
+      const double sx_cell = f * (turned ? grid.el_step : grid.az_step);
+      const double sy_cell = f * (turned ? grid.az_step : grid.el_step);
+      const double sxy = std::sqrt(sx_cell * sy_cell);
       cv::Mat small, dist;
       cv::resize(photo_grey, small, cv::Size(), scale / sxy, scale / sxy, cv::INTER_AREA);
       const cv::Mat e_small = auto_canny(small, ropt.edge_fraction, ropt.canny_low_ratio);
@@ -418,16 +427,16 @@ std::vector<Placement> search_placements(const Scan& scan, const cv::Mat& photo_
         for (int c = 0; c < e_small.cols; ++c)
           if (e_small.at<uint8_t>(r, c)) photo_edges.emplace_back(float(c * sxy / scale), float(r * sxy / scale));
       // Edges within the photo's possible band, at the coarse level.
-      const double along =
-          across * (turned ? double(ps.width) / ps.height : double(ps.height) / ps.width);
+      const double along = along_cells;
       for (double cc = across / 2; cc < scan.cols - across / 4; cc += across / 6)
-        for (double rr = along / 2 - 0.15 * along; rr <= scan.rows - along / 2 + 0.15 * along;
-             rr += along / 6) {
+        for (double rr = std::min(along / 2 - 0.15 * along, scan.rows / 2.0);
+             rr <= std::max(scan.rows - along / 2 + 0.15 * along, scan.rows / 2.0); rr += std::max(1.0, along / 6)) {
           PlanarTransform t;
           t.photo_size = ps;
           t.rect_centre = {cc * scale, rr * scale};
           t.angle_rad = angle;
-          t.sx = t.sy = sxy / scale;
+          t.sx = sx_cell / scale;
+          t.sy = sy_cell / scale;
           std::vector<cv::Point2f> pts;
           const cv::Rect box(int((cc - across * 0.6) * scale), int((rr - along * 0.6) * scale),
                              int(across * 1.2 * scale), int(along * 1.2 * scale));
@@ -454,7 +463,8 @@ std::vector<Placement> search_placements(const Scan& scan, const cv::Mat& photo_
           const double cost = 0.5 * (fwd + bwd / nb);
           PlanarTransform full = t;
           full.rect_centre = {cc, rr};
-          full.sx = full.sy = sxy;
+          full.sx = sx_cell;
+          full.sy = sy_cell;
           cands.push_back({cost, full});
         }
     }
@@ -482,7 +492,7 @@ std::vector<Placement> search_placements(const Scan& scan, const cv::Mat& photo_
 
 std::optional<Placement> search_placement(const Scan& scan, const cv::Mat& photo_bgr,
                                           const RescaleOptions& ropt) {
-  const auto all = search_placements(scan, photo_bgr, 1, ropt);
+  const auto all = search_placements(scan, photo_bgr, 1, ropt, std::nullopt);
   if (all.empty()) return std::nullopt;
   return all.front();
 }
@@ -494,7 +504,10 @@ RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& phot
   // Each candidate place through the whole pipeline; the gate and the edge
   // agreement pick the winner.
   std::optional<RegistrationReport> best;
-  for (const Placement& p : search_placements(scan, photo_bgr, candidates, options.rescale)) {
+  const std::optional<double> focal =
+      intrinsics ? std::optional<double>(intrinsics->f)
+                 : options.tsai.prior ? options.tsai.prior->focal_px : std::nullopt;
+  for (const Placement& p : search_placements(scan, photo_bgr, candidates, options.rescale, focal)) {
     RegistrationReport r = register_photo(scan, photo_bgr, p, options, intrinsics);
     auto key = [](const RegistrationReport& x) {
       return std::make_tuple(x.success ? 0 : 1, x.mean_edge_after_px < 0 ? 1e9 : x.mean_edge_after_px);
@@ -594,7 +607,7 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
     const GridAngles ga(scan);
     if (!prior.focal_px) {
       // Photo pixels per cell over the cell's angle.
-      prior.focal_px = std::sqrt(T.sx * T.sy) / ga.az_step;
+      prior.focal_px = std::sqrt(T.sx * T.sy / (ga.az_step * ga.el_step));
       prior.focal_sigma_rel = o.rescaled_focal_sigma_rel;
     }
     if (!prior.rotation) {

@@ -117,10 +117,12 @@ struct RegistrationReport {
 std::optional<Placement> predict_placement(const Scan& scan, cv::Size photo_size, double focal_px,
                                            const CameraMount& mount, double pan_deg);
 // The photo's area found by a coarse search over the whole panorama: the
-// best `candidates` distinct places (field of view 40-70 degrees, upright or
-// turned 90 degrees), each refined by the rescaling.
+// best `candidates` distinct places (field of view 40-70 degrees unless the
+// focal length is known, upright or turned 90 degrees), each refined by the
+// rescaling.
 std::vector<Placement> search_placements(const Scan& scan, const cv::Mat& photo_bgr, int candidates,
-                                         const RescaleOptions& options = {});
+                                         const RescaleOptions& options = {},
+                                         std::optional<double> known_focal_px = std::nullopt);
 std::optional<Placement> search_placement(const Scan& scan, const cv::Mat& photo_bgr,
                                           const RescaleOptions& options = {});
 
@@ -135,6 +137,11 @@ RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& phot
                                            const RegistrationOptions& options = {},
                                            const std::optional<TsaiCamera>& intrinsics = std::nullopt,
                                            int candidates = 6);
+
+// A one-channel photo warped into the scan grid by the planar transform
+// (smoothed to the cell size first); `mask` marks the cells inside the photo.
+cv::Mat warp_to_reflectance(const cv::Mat& photo1, const PlanarTransform& t, cv::Size grid,
+                            cv::Mat* mask);
 
 // The photo's channel re-projected into the scan grid by `camera` (no
 // occlusion test); `mask` marks the cells that landed inside the photo.

@@ -66,6 +66,33 @@ struct Linear {
   double f = 0, sx = 1;
 };
 
+// Completes a stage-1 solution whose first two rotation rows are set: third
+// row, orthonormalisation, stage 2 (f, Tz), and Tsai's sign fix when f < 0
+// (the solution mirrored through the image plane).
+std::optional<Linear> finish_linear(std::span<const Correspondence> pts,
+                                    const std::vector<Eigen::Vector3d>& world, Eigen::Matrix3d R,
+                                    double Tx, double Ty, double cx, double cy, double sx) {
+  R.row(2) = R.row(0).cross(R.row(1));
+  R = nearest_rotation(R);
+  double f = 0, Tz = 0;
+  if (!solve_f_tz(pts, world, R, Tx, Ty, cx, cy, sx, f, Tz)) return std::nullopt;
+  if (f < 0) {
+    R(0, 2) = -R(0, 2);
+    R(1, 2) = -R(1, 2);
+    R(2, 0) = -R(2, 0);
+    R(2, 1) = -R(2, 1);
+    R = nearest_rotation(R);
+    if (!solve_f_tz(pts, world, R, Tx, Ty, cx, cy, sx, f, Tz)) return std::nullopt;
+  }
+  if (!(f > 0)) return std::nullopt;
+  Linear out;
+  out.R = R;
+  out.T = {Tx, Ty, Tz};
+  out.f = f;
+  out.sx = sx;
+  return out;
+}
+
 // Non-coplanar stage 1 (7 unknowns) + stage 2, in a world frame with origin
 // `origin` (see tsai-notes: Ty must not be near zero).
 std::optional<Linear> linear_noncoplanar(std::span<const Correspondence> pts,
@@ -87,8 +114,6 @@ std::optional<Linear> linear_noncoplanar(std::span<const Correspondence> pts,
   const double sx = L.head<3>().norm() * Ty;
   if (!(sx > 0.5 && sx < 2)) return std::nullopt;
   const int k = far_point(pts, cx, cy);
-  Linear out;
-  out.sx = sx;
   for (int attempt = 0; attempt < 2; ++attempt) {
     Eigen::Matrix3d R;
     R.row(0) = L.head<3>().transpose() * Ty / sx;
@@ -101,23 +126,7 @@ std::optional<Linear> linear_noncoplanar(std::span<const Correspondence> pts,
       Ty = -Ty;
       continue;
     }
-    R.row(2) = R.row(0).cross(R.row(1));
-    R = nearest_rotation(R);
-    double f = 0, Tz = 0;
-    if (!solve_f_tz(pts, world, R, Tx, Ty, cx, cy, sx, f, Tz)) return std::nullopt;
-    if (f < 0) {
-      // Tsai's sign fix: the solution is mirrored through the image plane.
-      R(0, 2) = -R(0, 2);
-      R(1, 2) = -R(1, 2);
-      R(2, 0) = -R(2, 0);
-      R(2, 1) = -R(2, 1);
-      R = nearest_rotation(R);
-      if (!solve_f_tz(pts, world, R, Tx, Ty, cx, cy, sx, f, Tz)) return std::nullopt;
-    }
-    out.R = R;
-    out.T = {Tx, Ty, Tz};
-    out.f = f;
-    return out.f > 0 ? std::optional<Linear>(out) : std::nullopt;
+    return finish_linear(pts, world, R, Tx, Ty, cx, cy, sx);
   }
   return std::nullopt;
 }
@@ -163,23 +172,7 @@ std::optional<Linear> linear_coplanar(std::span<const Correspondence> pts,
     if (R1 * R4 + R2 * R5 > 0) R6 = -R6;
     R.row(0) << R1, R2, R3;
     R.row(1) << R4, R5, R6;
-    R.row(2) = R.row(0).cross(R.row(1));
-    R = nearest_rotation(R);
-    double f = 0, Tz = 0;
-    if (!solve_f_tz(pts, world, R, Tx, Ty, cx, cy, 1.0, f, Tz)) return std::nullopt;
-    if (f < 0) {
-      R(0, 2) = -R(0, 2);
-      R(1, 2) = -R(1, 2);
-      R(2, 0) = -R(2, 0);
-      R(2, 1) = -R(2, 1);
-      R = nearest_rotation(R);
-      if (!solve_f_tz(pts, world, R, Tx, Ty, cx, cy, 1.0, f, Tz)) return std::nullopt;
-    }
-    Linear out;
-    out.R = R;
-    out.T = {Tx, Ty, Tz};
-    out.f = f;
-    return f > 0 ? std::optional<Linear>(out) : std::nullopt;
+    return finish_linear(pts, world, R, Tx, Ty, cx, cy, 1.0);
   }
   return std::nullopt;
 }

@@ -182,30 +182,10 @@ int run_register(const RegisterArgs& a, std::ostream& out, std::ostream& err) {
   const cv::Mat refl8 = scan.reflectance_image();
   const cv::Rect crop = area(rep, refl8.size());
   if (crop.area() > 0) {
-    cv::Mat wm, mx(refl8.size(), CV_32F), my(refl8.size(), CV_32F);
-    for (int r = 0; r < refl8.rows; ++r)
-      for (int c = 0; c < refl8.cols; ++c) {
-        const cv::Point2d q = t.to_photo({double(c), double(r)});
-        mx.at<float>(r, c) = float(q.x);
-        my.at<float>(r, c) = float(q.y);
-      }
-    cv::Mat grey, warped;
+    cv::Mat grey, wm, wm0;
     cv::cvtColor(photo->bgr, grey, cv::COLOR_BGR2GRAY);
-    cv::GaussianBlur(grey, grey, cv::Size(0, 0), std::max(0.5, 0.5 * std::sqrt(t.sx * t.sy)));
-    cv::remap(grey, warped, mx, my, cv::INTER_LINEAR, cv::BORDER_CONSTANT, 0);
-    cv::remap(cv::Mat(grey.size(), CV_8U, cv::Scalar(255)), wm, mx, my, cv::INTER_NEAREST,
-              cv::BORDER_CONSTANT, 0);
-    const PlanarTransform t0 = rep.placement.transform;
-    for (int r = 0; r < refl8.rows; ++r)
-      for (int c = 0; c < refl8.cols; ++c) {
-        const cv::Point2d q = t0.to_photo({double(c), double(r)});
-        mx.at<float>(r, c) = float(q.x);
-        my.at<float>(r, c) = float(q.y);
-      }
-    cv::Mat warped0, wm0;
-    cv::remap(grey, warped0, mx, my, cv::INTER_LINEAR, cv::BORDER_CONSTANT, 0);
-    cv::remap(cv::Mat(grey.size(), CV_8U, cv::Scalar(255)), wm0, mx, my, cv::INTER_NEAREST,
-              cv::BORDER_CONSTANT, 0);
+    const cv::Mat warped = warp_to_reflectance(grey, t, refl8.size(), &wm);
+    const cv::Mat warped0 = warp_to_reflectance(grey, rep.placement.transform, refl8.size(), &wm0);
     auto up = [](const cv::Mat& m) {
       cv::Mat o;
       cv::resize(m, o, cv::Size(), 2, 2, cv::INTER_NEAREST);
