@@ -36,6 +36,8 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   station->add_option("--threads", opt.threads, "worker threads (0: all cores)")
       ->capture_default_str();
+  station->add_option("--only-photos", opt.only_photos,
+                      "render and write just these photos of the plan (e.g. --only-photos 1 2)");
   station->add_option("-o,--output", out_dir, "output directory")->required();
 
   CLI11_PARSE(app, argc, argv);

@@ -1,6 +1,7 @@
 #include "simulators/station.hpp"
 
 #include <cmath>
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -238,7 +239,9 @@ Station simulate_station(const StationOptions& opt) {
     fx.white_balance = {1 + clampN(0.03, 0.08), 1, 1 + clampN(0.03, 0.08)};
     fx.vignetting = U(0.15, 0.35);
     fx.seed = opt.seed * 1000u + static_cast<uint32_t>(k);
-    if (opt.render_photos) shot.image = render_photo(scene, cam, fx, opt.threads);
+    const bool wanted = opt.only_photos.empty() || std::find(opt.only_photos.begin(), opt.only_photos.end(),
+                                                             k) != opt.only_photos.end();
+    if (opt.render_photos && wanted) shot.image = render_photo(scene, cam, fx, opt.threads);
     st.shots.push_back(std::move(shot));
   }
   return st;
@@ -269,6 +272,7 @@ Result<void> write_station(const Station& st, const std::string& dir) {
     char name[32];
     std::snprintf(name, sizeof name, "%02zu", k);
     const Shot& s = st.shots[k];
+    if (s.image.empty()) continue;  // not rendered (only_photos)
     if (auto r = png(fs::path(dir) / "photos" / (std::string(name) + ".png"), s.image); !r)
       return r;
     std::ofstream meta(fs::path(dir) / "photos" / (std::string(name) + ".json"));

@@ -67,6 +67,7 @@ struct StationOptions {
   LaserOptions laser;
   int threads = 0;            // 0: all cores
   bool render_photos = true;  // false: cameras and truth only (fast geometry tests)
+  std::vector<int> only_photos;  // when not empty: render just these (the plan keeps all)
 };
 
 struct Shot {

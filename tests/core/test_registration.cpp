@@ -34,6 +34,7 @@ class Registration : public ::testing::Test {
     sim::StationOptions o;
     o.seed = 1000;  // a laboratory; photos 1 and 2 register in bench/ (pan mode)
     o.photos = 12;
+    o.only_photos = {1, 2};
     station_ = new sim::Station(sim::simulate_station(o));
   }
   static void TearDownTestSuite() { delete station_; }

@@ -77,7 +77,8 @@ const std::string kRegDir = (std::filesystem::temp_directory_path() / "scanrig_c
 
 TEST(CliRegister, RegistersAStationPhotoAndReportsIt) {
   std::filesystem::remove_all(kRegDir);
-  Result r = run(std::string(SCANRIG_SIM_BIN) + " station --seed 1000 --photos 12 -o " + kRegDir + "/st");
+  Result r = run(std::string(SCANRIG_SIM_BIN) + " station --seed 1000 --photos 12 --only-photos 1 -o " +
+                 kRegDir + "/st");
   ASSERT_EQ(r.code, 0) << r.out;
   std::ifstream meta(kRegDir + "/st/photos/01.json");
   std::string text((std::istreambuf_iterator<char>(meta)), std::istreambuf_iterator<char>());
@@ -88,6 +89,7 @@ TEST(CliRegister, RegistersAStationPhotoAndReportsIt) {
                            "/st/photos/01.png --config " + kRegDir + "/st/rig.toml";
   r = run(base + " --pan-deg " + std::to_string(pan) + " -o " + kRegDir + "/out");
   EXPECT_EQ(r.code, 0) << r.out;
+  EXPECT_FALSE(std::filesystem::exists(kRegDir + "/st/photos/00.png"));  // not asked for
   for (const char* f : {"camera.yml", "report.json", "edges_initial.png", "edges_rescaled.png",
                         "edges_calibrated.png", "matches.png"})
     EXPECT_TRUE(std::filesystem::exists(kRegDir + "/out/" + f)) << f;
