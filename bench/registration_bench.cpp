@@ -24,7 +24,8 @@ using namespace scanrig;
 
 struct Sample {
   bool success = false;
-  double median_px = 1e9, p95_px = 1e9, rot_deg = 180, centre_m = 1e9, edge_px = -1, edge_mean = -1, coverage = 0, rms = 0;
+  double median_px = 1e9, p95_px = 1e9, rot_deg = 180, centre_m = 1e9, edge_px = -1, edge_mean = -1,
+         coverage = 0, rms = 0;
   StageTimes times;
   int inliers = 0;
 };
@@ -49,7 +50,8 @@ void score(const Scan& scan, const OpenCvCamera& truth, const TsaiCamera& est, S
       const Eigen::Vector3d xc = truth.to_camera(X);
       if (xc.z() <= 0 || std::hypot(xc.x() / xc.z(), xc.y() / xc.z()) > rmax) continue;
       const auto pt = truth.project(X);
-      if (!pt || pt->x() < 0 || pt->y() < 0 || pt->x() >= truth.width || pt->y() >= truth.height) continue;
+      if (!pt || pt->x() < 0 || pt->y() < 0 || pt->x() >= truth.width || pt->y() >= truth.height)
+        continue;
       const auto pe = est.project(X);
       e.push_back(pe ? (*pe - *pt).norm() : 1e6);
     }
@@ -89,10 +91,14 @@ int main(int argc, char** argv) {
   int stations = 30, photos = 12;
   std::string modes_arg = "rect,pan,none", json_path = "bench-registration.json";
   for (int i = 1; i + 1 < argc; i += 2) {
-    if (!std::strcmp(argv[i], "--stations")) stations = std::max(1, std::atoi(argv[i + 1]));
-    else if (!std::strcmp(argv[i], "--photos")) photos = std::max(1, std::atoi(argv[i + 1]));
-    else if (!std::strcmp(argv[i], "--modes")) modes_arg = argv[i + 1];
-    else if (!std::strcmp(argv[i], "--json")) json_path = argv[i + 1];
+    if (!std::strcmp(argv[i], "--stations"))
+      stations = std::max(1, std::atoi(argv[i + 1]));
+    else if (!std::strcmp(argv[i], "--photos"))
+      photos = std::max(1, std::atoi(argv[i + 1]));
+    else if (!std::strcmp(argv[i], "--modes"))
+      modes_arg = argv[i + 1];
+    else if (!std::strcmp(argv[i], "--json"))
+      json_path = argv[i + 1];
   }
   std::vector<std::string> modes;
   {
@@ -106,7 +112,9 @@ int main(int argc, char** argv) {
     so.seed = 1000 + k;
     so.photos = photos;
     so.scene = k % 3 == 2 ? sim::SceneKind::kFarmhouse : sim::SceneKind::kLaboratory;
-    so.mount = k % 4 == 1 ? sim::MountKind::kPortrait : k % 4 == 3 ? sim::MountKind::kSideways : sim::MountKind::kLandscape;
+    so.mount = k % 4 == 1   ? sim::MountKind::kPortrait
+               : k % 4 == 3 ? sim::MountKind::kSideways
+                            : sim::MountKind::kLandscape;
     const sim::Station st = sim::simulate_station(so);
     std::mt19937 g(so.seed);
     for (int p = 0; p < photos; ++p) {
@@ -119,13 +127,14 @@ int main(int argc, char** argv) {
         prior.centre_laser = Eigen::Vector3d::Zero();
         prior.centre_sigma_m = std::max(0.1, st.nominal.mount.offset_m.norm());
         if (mode == "rect") {
-          place = Placement{PlanarTransform::from_rect(user_rect(st.scan, shot.truth, g), shot.image.size(),
-                                                       -st.nominal.mount.roll_deg * M_PI / 180),
-                            "rect"};
+          place = Placement{
+              PlanarTransform::from_rect(user_rect(st.scan, shot.truth, g), shot.image.size(),
+                                         -st.nominal.mount.roll_deg * M_PI / 180),
+              "rect"};
           ro.tsai.prior = prior;
         } else if (mode == "pan") {
-          place = predict_placement(st.scan, shot.image.size(), st.nominal.camera.focal_px, st.nominal.mount,
-                                    shot.pan_deg);
+          place = predict_placement(st.scan, shot.image.size(), st.nominal.camera.focal_px,
+                                    st.nominal.mount, shot.pan_deg);
           const Eigen::Isometry3d pose = camera_from_laser(shot.pan_deg, st.nominal.mount);
           prior.rotation = pose.linear();
           prior.centre_laser = -pose.linear().transpose() * pose.translation();
@@ -135,10 +144,12 @@ int main(int argc, char** argv) {
         Sample s;
         if (place || mode == "none") {
           const auto t0 = std::chrono::steady_clock::now();
-          const RegistrationReport rep = mode == "none" ? register_photo_anywhere(st.scan, shot.image, ro)
-                                                        : register_photo(st.scan, shot.image, *place, ro);
+          const RegistrationReport rep = mode == "none"
+                                             ? register_photo_anywhere(st.scan, shot.image, ro)
+                                             : register_photo(st.scan, shot.image, *place, ro);
           s.times = rep.times;
-          s.times.total_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+          s.times.total_s =
+              std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
           s.success = rep.success;
           s.edge_px = rep.median_edge_after_px;
           s.inliers = rep.inliers;
@@ -148,20 +159,34 @@ int main(int argc, char** argv) {
           if (rep.camera) score(st.scan, shot.truth, *rep.camera, s);
         }
         results[mode].push_back(s);
-        per_photo.push_back({{"station", so.seed}, {"photo", p}, {"mode", mode}, {"success", s.success},
-                             {"median_px", s.median_px}, {"p95_px", s.p95_px}, {"rot_deg", s.rot_deg},
-                             {"centre_m", s.centre_m}, {"edge_px", s.edge_px}, {"edge_mean_px", s.edge_mean},
-                             {"coverage", s.coverage}, {"rms_px", s.rms}, {"inliers", s.inliers}});
-        std::fprintf(stderr, "station %d photo %2d %-4s: %s median %.1f px rot %.2f deg inliers %d cover %.2f rms %.2f edge %.2f\n",
-                     so.seed, p, mode.c_str(), s.success ? "ok  " : "FAIL", s.median_px, s.rot_deg, s.inliers, s.coverage,
-                     s.rms, s.edge_mean);
+        per_photo.push_back({{"station", so.seed},
+                             {"photo", p},
+                             {"mode", mode},
+                             {"success", s.success},
+                             {"median_px", s.median_px},
+                             {"p95_px", s.p95_px},
+                             {"rot_deg", s.rot_deg},
+                             {"centre_m", s.centre_m},
+                             {"edge_px", s.edge_px},
+                             {"edge_mean_px", s.edge_mean},
+                             {"coverage", s.coverage},
+                             {"rms_px", s.rms},
+                             {"inliers", s.inliers}});
+        std::fprintf(stderr,
+                     "station %d photo %2d %-4s: %s median %.1f px rot %.2f deg inliers %d cover "
+                     "%.2f rms %.2f edge %.2f\n",
+                     so.seed, p, mode.c_str(), s.success ? "ok  " : "FAIL", s.median_px, s.rot_deg,
+                     s.inliers, s.coverage, s.rms, s.edge_mean);
       }
     }
   }
-  std::printf("\nRegistration against ground truth: %d stations x %d photos (1850 x 444 scan, 1536 x 1024 photos)\n",
-              stations, photos);
-  std::printf("%-5s %8s %10s %10s %9s %9s %9s %9s | %6s %6s %6s %6s %6s\n", "mode", "success", "median px",
-              "p95 px", "rot deg", "centre m", "edge px", "good<5px", "resc s", "match", "calib", "iter", "total");
+  std::printf(
+      "\nRegistration against ground truth: %d stations x %d photos (1850 x 444 scan, 1536 x 1024 "
+      "photos)\n",
+      stations, photos);
+  std::printf("%-5s %8s %10s %10s %9s %9s %9s %9s | %6s %6s %6s %6s %6s\n", "mode", "success",
+              "median px", "p95 px", "rot deg", "centre m", "edge px", "good<5px", "resc s",
+              "match", "calib", "iter", "total");
   nlohmann::json summary = nlohmann::json::object();
   for (const std::string& mode : modes) {
     const auto& v = results[mode];
@@ -182,21 +207,36 @@ int main(int argc, char** argv) {
       tt.push_back(s.times.total_s);
     }
     const double n = double(v.size());
-    std::printf("%-5s %7.0f%% %10.2f %10.2f %9.2f %9.3f %9.2f %8.0f%% | %6.2f %6.2f %6.2f %6.2f %6.2f\n", mode.c_str(),
-                100 * ok / n, pct(med, 0.5), pct(p95, 0.5), pct(rot, 0.5), pct(ctr, 0.5), pct(edge, 0.5),
-                100 * good / n, pct(tr, 0.5), pct(tm, 0.5), pct(tc, 0.5), pct(ti, 0.5), pct(tt, 0.5));
-    summary[mode] = {{"photos", v.size()}, {"success_rate", ok / n}, {"good_under_5px_rate", good / n},
-                     {"median_of_median_px", pct(med, 0.5)}, {"p95_of_median_px", pct(med, 0.95)},
-                     {"median_of_p95_px", pct(p95, 0.5)}, {"median_rot_deg", pct(rot, 0.5)},
-                     {"median_centre_m", pct(ctr, 0.5)}, {"median_edge_px", pct(edge, 0.5)},
-                     {"median_times_s", {{"rescaling", pct(tr, 0.5)}, {"matching", pct(tm, 0.5)},
-                                         {"calibration", pct(tc, 0.5)}, {"iterative", pct(ti, 0.5)},
-                                         {"total", pct(tt, 0.5)}}}};
+    std::printf(
+        "%-5s %7.0f%% %10.2f %10.2f %9.2f %9.3f %9.2f %8.0f%% | %6.2f %6.2f %6.2f %6.2f %6.2f\n",
+        mode.c_str(), 100 * ok / n, pct(med, 0.5), pct(p95, 0.5), pct(rot, 0.5), pct(ctr, 0.5),
+        pct(edge, 0.5), 100 * good / n, pct(tr, 0.5), pct(tm, 0.5), pct(tc, 0.5), pct(ti, 0.5),
+        pct(tt, 0.5));
+    summary[mode] = {{"photos", v.size()},
+                     {"success_rate", ok / n},
+                     {"good_under_5px_rate", good / n},
+                     {"median_of_median_px", pct(med, 0.5)},
+                     {"p95_of_median_px", pct(med, 0.95)},
+                     {"median_of_p95_px", pct(p95, 0.5)},
+                     {"median_rot_deg", pct(rot, 0.5)},
+                     {"median_centre_m", pct(ctr, 0.5)},
+                     {"median_edge_px", pct(edge, 0.5)},
+                     {"median_times_s",
+                      {{"rescaling", pct(tr, 0.5)},
+                       {"matching", pct(tm, 0.5)},
+                       {"calibration", pct(tc, 0.5)},
+                       {"iterative", pct(ti, 0.5)},
+                       {"total", pct(tt, 0.5)}}}};
   }
-  std::printf("(median px: per photo, the median reprojection error against the true camera over the scan points\n"
-              " it sees; table shows the median over photos, and of the per-photo 95th percentiles)\n");
-  std::printf("Paper (Table 1, Pentium III 850 MHz, one photo): rescaling 7 s, matching 4 s, calibration 10 s;\n"
-              " median edge distance 6.15 px after calibration.\n");
-  std::ofstream(json_path) << nlohmann::json{{"summary", summary}, {"photos", per_photo}}.dump(1) << "\n";
+  std::printf(
+      "(median px: per photo, the median reprojection error against the true camera over the scan "
+      "points\n"
+      " it sees; table shows the median over photos, and of the per-photo 95th percentiles)\n");
+  std::printf(
+      "Paper (Table 1, Pentium III 850 MHz, one photo): rescaling 7 s, matching 4 s, calibration "
+      "10 s;\n"
+      " median edge distance 6.15 px after calibration.\n");
+  std::ofstream(json_path) << nlohmann::json{{"summary", summary}, {"photos", per_photo}}.dump(1)
+                           << "\n";
   return 0;
 }

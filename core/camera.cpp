@@ -58,7 +58,8 @@ std::optional<Eigen::Vector2d> OpenCvCamera::project_in_view(const Eigen::Vector
   // Cached per camera would be faster; callers that loop hoist it themselves.
   if (xn.norm() > 1.02 * max_ideal_radius()) return std::nullopt;
   const auto p = project(x_laser);
-  if (!p || p->x() < -0.5 || p->y() < -0.5 || p->x() > width - 0.5 || p->y() > height - 0.5) return std::nullopt;
+  if (!p || p->x() < -0.5 || p->y() < -0.5 || p->x() > width - 0.5 || p->y() > height - 0.5)
+    return std::nullopt;
   return p;
 }
 

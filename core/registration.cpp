@@ -80,7 +80,8 @@ cv::Mat gradient_image(const cv::Mat& img8, const cv::Mat& mask) {
 
 // Harris (paper eq. 1): Sobel derivatives, Gaussian-smoothed products,
 // R = AB - C^2 - k (A + B)^2; local maxima inside the mask, strongest first.
-std::vector<cv::Point> harris_corners(const cv::Mat& img8, const cv::Mat& mask, const MatchOptions& o) {
+std::vector<cv::Point> harris_corners(const cv::Mat& img8, const cv::Mat& mask,
+                                      const MatchOptions& o) {
   cv::Mat f, ix, iy;
   img8.convertTo(f, CV_32F, 1 / 255.0);
   // Speckle would give corners everywhere: derivatives of a smoothed image.
@@ -101,7 +102,9 @@ std::vector<cv::Point> harris_corners(const cv::Mat& img8, const cv::Mat& mask, 
   const int b = o.template_size / 2 + o.search_radius + 1;
   for (int r = b; r < R.rows - b; ++r)
     for (int c = b; c < R.cols - b; ++c) {
-      const float v = R.at<float>(r, c);      if (v > 0 && v >= dil.at<float>(r, c) && v > o.harris_relative_threshold * rmax && mask.at<uint8_t>(r, c))
+      const float v = R.at<float>(r, c);
+      if (v > 0 && v >= dil.at<float>(r, c) && v > o.harris_relative_threshold * rmax &&
+          mask.at<uint8_t>(r, c))
         cand.push_back({v, {c, r}});
     }
   std::sort(cand.begin(), cand.end(),
@@ -151,12 +154,15 @@ double dfd(const cv::Mat& a, const cv::Mat& ma, cv::Point p, const cv::Mat& b, c
 
 // Sub-cell position of a dfd minimum: a parabola through the minimum and its
 // two neighbours on each axis (unchanged where a neighbour is missing).
-cv::Point2d refine_minimum(const cv::Point& q, double d0, const std::function<double(cv::Point)>& f) {
+cv::Point2d refine_minimum(const cv::Point& q, double d0,
+                           const std::function<double(cv::Point)>& f) {
   cv::Point2d out(q);
   const double l = f({q.x - 1, q.y}), r = f({q.x + 1, q.y});
-  if (l >= 0 && r >= 0 && l + r - 2 * d0 > 1e-9) out.x += std::clamp(0.5 * (l - r) / (l + r - 2 * d0), -0.5, 0.5);
+  if (l >= 0 && r >= 0 && l + r - 2 * d0 > 1e-9)
+    out.x += std::clamp(0.5 * (l - r) / (l + r - 2 * d0), -0.5, 0.5);
   const double u = f({q.x, q.y - 1}), d = f({q.x, q.y + 1});
-  if (u >= 0 && d >= 0 && u + d - 2 * d0 > 1e-9) out.y += std::clamp(0.5 * (u - d) / (u + d - 2 * d0), -0.5, 0.5);
+  if (u >= 0 && d >= 0 && u + d - 2 * d0 > 1e-9)
+    out.y += std::clamp(0.5 * (u - d) / (u + d - 2 * d0), -0.5, 0.5);
   return out;
 }
 
@@ -165,8 +171,8 @@ cv::Point2d refine_minimum(const cv::Point& q, double d0, const std::function<do
 bool cell_point_at(const Scan& s, const cv::Point2d& p, Eigen::Vector3d& X) {
   const int x0 = static_cast<int>(std::floor(p.x)), y0 = static_cast<int>(std::floor(p.y));
   const double fx = p.x - x0, fy = p.y - y0;
-  if (x0 >= 0 && y0 >= 0 && x0 + 1 < s.cols && y0 + 1 < s.rows && s.valid(y0, x0) && s.valid(y0, x0 + 1) &&
-      s.valid(y0 + 1, x0) && s.valid(y0 + 1, x0 + 1)) {
+  if (x0 >= 0 && y0 >= 0 && x0 + 1 < s.cols && y0 + 1 < s.rows && s.valid(y0, x0) &&
+      s.valid(y0, x0 + 1) && s.valid(y0 + 1, x0) && s.valid(y0 + 1, x0 + 1)) {
     const float r00 = s.range_m(y0, x0), r01 = s.range_m(y0, x0 + 1), r10 = s.range_m(y0 + 1, x0),
                 r11 = s.range_m(y0 + 1, x0 + 1);
     const float lo = std::min({r00, r01, r10, r11}), hi = std::max({r00, r01, r10, r11});
@@ -175,7 +181,8 @@ bool cell_point_at(const Scan& s, const cv::Point2d& p, Eigen::Vector3d& X) {
         const cv::Vec3f v = s.xyz_m(r, c);
         return Eigen::Vector3d(v[0], v[1], v[2]);
       };
-      X = (1 - fy) * ((1 - fx) * P(y0, x0) + fx * P(y0, x0 + 1)) + fy * ((1 - fx) * P(y0 + 1, x0) + fx * P(y0 + 1, x0 + 1));
+      X = (1 - fy) * ((1 - fx) * P(y0, x0) + fx * P(y0, x0 + 1)) +
+          fy * ((1 - fx) * P(y0 + 1, x0) + fx * P(y0 + 1, x0 + 1));
       return true;
     }
   }
@@ -218,7 +225,8 @@ cv::Mat feature_image(const Scan& s) {
 // Valid cells, with the isolated holes feature_image() filled counted as valid.
 cv::Mat feature_mask(const Scan& s) {
   cv::Mat m = valid_mask(s), closed;
-  cv::morphologyEx(m, closed, cv::MORPH_CLOSE, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(3, 3)));
+  cv::morphologyEx(m, closed, cv::MORPH_CLOSE,
+                   cv::getStructuringElement(cv::MORPH_RECT, cv::Size(3, 3)));
   return closed;
 }
 
@@ -386,7 +394,8 @@ std::optional<Placement> predict_placement(const Scan& scan, cv::Size photo, dou
 }
 
 std::vector<Placement> search_placements(const Scan& scan, const cv::Mat& photo_bgr, int candidates,
-                                         const RescaleOptions& ropt, std::optional<double> known_focal_px) {
+                                         const RescaleOptions& ropt,
+                                         std::optional<double> known_focal_px) {
   const cv::Mat refl8 = scan.reflectance_image();
   const GridAngles grid(scan);
   const double scale = 0.25;  // coarse level
@@ -403,7 +412,8 @@ std::vector<Placement> search_placements(const Scan& scan, const cv::Mat& photo_
   };
   std::vector<Cand> cands;
   std::vector<double> fovs{40.0, 55.0, 70.0};
-  if (known_focal_px) fovs = {2 * std::atan(ps.width / (2 * *known_focal_px)) * 180 / std::numbers::pi};
+  if (known_focal_px)
+    fovs = {2 * std::atan(ps.width / (2 * *known_focal_px)) * 180 / std::numbers::pi};
   for (double hfov_deg : fovs) {
     for (double angle : {0.0, std::numbers::pi / 2, -std::numbers::pi / 2}) {
       const bool turned = angle != 0;
@@ -425,12 +435,14 @@ std::vector<Placement> search_placements(const Scan& scan, const cv::Mat& photo_
       std::vector<cv::Point2f> photo_edges;
       for (int r = 0; r < e_small.rows; ++r)
         for (int c = 0; c < e_small.cols; ++c)
-          if (e_small.at<uint8_t>(r, c)) photo_edges.emplace_back(float(c * sxy / scale), float(r * sxy / scale));
+          if (e_small.at<uint8_t>(r, c))
+            photo_edges.emplace_back(float(c * sxy / scale), float(r * sxy / scale));
       // Edges within the photo's possible band, at the coarse level.
       const double along = along_cells;
       for (double cc = across / 2; cc < scan.cols - across / 4; cc += across / 6)
         for (double rr = std::min(along / 2 - 0.15 * along, scan.rows / 2.0);
-             rr <= std::max(scan.rows - along / 2 + 0.15 * along, scan.rows / 2.0); rr += std::max(1.0, along / 6)) {
+             rr <= std::max(scan.rows - along / 2 + 0.15 * along, scan.rows / 2.0);
+             rr += std::max(1.0, along / 6)) {
           PlanarTransform t;
           t.photo_size = ps;
           t.rect_centre = {cc * scale, rr * scale};
@@ -504,13 +516,15 @@ RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& phot
   // Each candidate place through the whole pipeline; the gate and the edge
   // agreement pick the winner.
   std::optional<RegistrationReport> best;
-  const std::optional<double> focal =
-      intrinsics ? std::optional<double>(intrinsics->f)
-                 : options.tsai.prior ? options.tsai.prior->focal_px : std::nullopt;
-  for (const Placement& p : search_placements(scan, photo_bgr, candidates, options.rescale, focal)) {
+  const std::optional<double> focal = intrinsics           ? std::optional<double>(intrinsics->f)
+                                      : options.tsai.prior ? options.tsai.prior->focal_px
+                                                           : std::nullopt;
+  for (const Placement& p :
+       search_placements(scan, photo_bgr, candidates, options.rescale, focal)) {
     RegistrationReport r = register_photo(scan, photo_bgr, p, options, intrinsics);
     auto key = [](const RegistrationReport& x) {
-      return std::make_tuple(x.success ? 0 : 1, x.mean_edge_after_px < 0 ? 1e9 : x.mean_edge_after_px);
+      return std::make_tuple(x.success ? 0 : 1,
+                             x.mean_edge_after_px < 0 ? 1e9 : x.mean_edge_after_px);
     };
     if (!best || key(r) < key(*best)) best = std::move(r);
     if (best->success && best->mean_edge_after_px >= 0 && best->mean_edge_after_px < 0.5) break;
@@ -691,7 +705,8 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
     const EdgeAgreement agree2 = edge_agreement(refl8, again, m2 & valid);
     const double med2 = agree2.median;
     // The median is coarse (distances between pixels); decide on the capped mean.
-    const bool better = agree2.mean_capped >= 0 && (agree.mean_capped < 0 || agree2.mean_capped < agree.mean_capped - 1e-3);
+    const bool better = agree2.mean_capped >= 0 &&
+                        (agree.mean_capped < 0 || agree2.mean_capped < agree.mean_capped - 1e-3);
     rep.iterations.push_back({static_cast<int>(next.size()), c2.num_inliers, med2, better});
     if (!better) break;
     cam = *c2.camera;
@@ -736,8 +751,8 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
     rep.reason = "reprojection rms " + std::to_string(rep.rms_px) + " px above the gate of " +
                  std::to_string(opt.gate_max_rms_px) + " px";
   } else if (agree.mean_capped > opt.gate_mean_edge_px) {
-    rep.reason = "mean edge distance " + std::to_string(agree.mean_capped) + " px above the gate of " +
-                 std::to_string(opt.gate_mean_edge_px) + " px";
+    rep.reason = "mean edge distance " + std::to_string(agree.mean_capped) +
+                 " px above the gate of " + std::to_string(opt.gate_mean_edge_px) + " px";
   } else if (med > opt.gate_median_edge_px) {
     rep.reason = "median edge distance " + std::to_string(med) + " px above the gate of " +
                  std::to_string(opt.gate_median_edge_px) + " px (photo of another place?)";

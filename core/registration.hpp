@@ -20,12 +20,12 @@
 namespace scanrig {
 
 struct MatchOptions {
-  double harris_k = 0.04;     // paper 2.2: Weight = 0.04
-  double harris_sigma = 1.5;  // Gaussian smoothing of the derivative products (ours)
-  double harris_presmooth = 1.0;   // Gaussian on the image before the Sobel derivatives (ours)
-  double harris_relative_threshold = 1e-4;  // of the strongest response (ours)
+  double harris_k = 0.04;         // paper 2.2: Weight = 0.04
+  double harris_sigma = 1.5;      // Gaussian smoothing of the derivative products (ours)
+  double harris_presmooth = 1.0;  // Gaussian on the image before the Sobel derivatives (ours)
+  double harris_relative_threshold = 1e-4;         // of the strongest response (ours)
   int corner_grid_cols = 8, corner_grid_rows = 6;  // corners spread over buckets (ours)
-  int max_corners = 500;      // strongest corners kept (ours)
+  int max_corners = 500;                           // strongest corners kept (ours)
   int corner_spacing = 6;     // non-maximum suppression radius, reflectance pixels (ours)
   int template_size = 15;     // dfd window (paper: TemplateSize, value not given)
   int search_radius = 6;      // dfd search around the predicted position (ours)
@@ -133,10 +133,9 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
 
 // With no placement at all: registers the photo at each searched candidate
 // place and keeps the best (a passing gate first, then edge agreement).
-RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& photo_bgr,
-                                           const RegistrationOptions& options = {},
-                                           const std::optional<TsaiCamera>& intrinsics = std::nullopt,
-                                           int candidates = 6);
+RegistrationReport register_photo_anywhere(
+    const Scan& scan, const cv::Mat& photo_bgr, const RegistrationOptions& options = {},
+    const std::optional<TsaiCamera>& intrinsics = std::nullopt, int candidates = 6);
 
 // A one-channel photo warped into the scan grid by the planar transform
 // (smoothed to the cell size first); `mask` marks the cells inside the photo.
@@ -154,7 +153,8 @@ struct EdgeAgreement {
   double median = -1, mean_capped = -1;
   int edges = 0;
 };
-EdgeAgreement edge_agreement(const cv::Mat& reflectance8, const cv::Mat& other8, const cv::Mat& mask);
+EdgeAgreement edge_agreement(const cv::Mat& reflectance8, const cv::Mat& other8,
+                             const cv::Mat& mask);
 // Median distance (reflectance pixels) from the reflectance edges inside
 // `mask` to the edges of `other` (same grid); -1 with too few edges.
 double median_edge_distance(const cv::Mat& reflectance8, const cv::Mat& other8,

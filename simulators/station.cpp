@@ -1,7 +1,7 @@
 #include "simulators/station.hpp"
 
-#include <cmath>
 #include <algorithm>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -239,8 +239,9 @@ Station simulate_station(const StationOptions& opt) {
     fx.white_balance = {1 + clampN(0.03, 0.08), 1, 1 + clampN(0.03, 0.08)};
     fx.vignetting = U(0.15, 0.35);
     fx.seed = opt.seed * 1000u + static_cast<uint32_t>(k);
-    const bool wanted = opt.only_photos.empty() || std::find(opt.only_photos.begin(), opt.only_photos.end(),
-                                                             k) != opt.only_photos.end();
+    const bool wanted =
+        opt.only_photos.empty() ||
+        std::find(opt.only_photos.begin(), opt.only_photos.end(), k) != opt.only_photos.end();
     if (opt.render_photos && wanted) shot.image = render_photo(scene, cam, fx, opt.threads);
     st.shots.push_back(std::move(shot));
   }

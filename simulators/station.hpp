@@ -65,8 +65,8 @@ struct StationOptions {
   MountKind mount = MountKind::kLandscape;
   ScannerConfig scanner;
   LaserOptions laser;
-  int threads = 0;            // 0: all cores
-  bool render_photos = true;  // false: cameras and truth only (fast geometry tests)
+  int threads = 0;               // 0: all cores
+  bool render_photos = true;     // false: cameras and truth only (fast geometry tests)
   std::vector<int> only_photos;  // when not empty: render just these (the plan keeps all)
 };
 

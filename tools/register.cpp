@@ -121,8 +121,9 @@ int run_register(const RegisterArgs& a, std::ostream& out, std::ostream& err) {
     ropt.tsai.prior = prior;
   }
   // Without a rectangle or a pan angle: search the panorama.
-  const RegistrationReport rep = place ? register_photo(scan, photo->bgr, *place, ropt, intrinsics)
-                                       : register_photo_anywhere(scan, photo->bgr, ropt, intrinsics);
+  const RegistrationReport rep = place
+                                     ? register_photo(scan, photo->bgr, *place, ropt, intrinsics)
+                                     : register_photo_anywhere(scan, photo->bgr, ropt, intrinsics);
 
   std::error_code ec;
   std::filesystem::create_directories(a.out_dir, ec);

@@ -56,10 +56,11 @@ TEST_F(Registration, FindsTheTrueCameraFromThePanAngle) {
   const sim::Station& st = *station_;
   for (int k : {1, 2}) {
     const sim::Shot& shot = st.shots[k];
-    const auto place =
-        predict_placement(st.scan, shot.image.size(), st.nominal.camera.focal_px, st.nominal.mount, shot.pan_deg);
+    const auto place = predict_placement(st.scan, shot.image.size(), st.nominal.camera.focal_px,
+                                         st.nominal.mount, shot.pan_deg);
     ASSERT_TRUE(place);
-    const RegistrationReport rep = register_photo(st.scan, shot.image, *place, with_rig_prior(st, shot.pan_deg));
+    const RegistrationReport rep =
+        register_photo(st.scan, shot.image, *place, with_rig_prior(st, shot.pan_deg));
     EXPECT_TRUE(rep.success) << rep.reason;
     ASSERT_TRUE(rep.camera) << rep.reason;
     EXPECT_LT(median_error(st.scan, shot.truth, *rep.camera), 3.0) << "photo " << k;
@@ -77,10 +78,11 @@ TEST_F(Registration, RefusesABlankPhoto) {
   const sim::Station& st = *station_;
   const sim::Shot& shot = st.shots[1];
   const cv::Mat blank(shot.image.size(), CV_8UC3, cv::Scalar(128, 128, 128));
-  const auto place =
-      predict_placement(st.scan, blank.size(), st.nominal.camera.focal_px, st.nominal.mount, shot.pan_deg);
+  const auto place = predict_placement(st.scan, blank.size(), st.nominal.camera.focal_px,
+                                       st.nominal.mount, shot.pan_deg);
   ASSERT_TRUE(place);
-  const RegistrationReport rep = register_photo(st.scan, blank, *place, with_rig_prior(st, shot.pan_deg));
+  const RegistrationReport rep =
+      register_photo(st.scan, blank, *place, with_rig_prior(st, shot.pan_deg));
   EXPECT_FALSE(rep.success);
   EXPECT_NE(rep.reason.find("edges"), std::string::npos) << rep.reason;
 }

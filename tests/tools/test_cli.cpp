@@ -73,20 +73,21 @@ TEST(Cli, BadInputExitsTwoWithOneClearLine) {
 
 namespace {
 
-const std::string kRegDir = (std::filesystem::temp_directory_path() / "scanrig_cli_register").string();
+const std::string kRegDir =
+    (std::filesystem::temp_directory_path() / "scanrig_cli_register").string();
 
 TEST(CliRegister, RegistersAStationPhotoAndReportsIt) {
   std::filesystem::remove_all(kRegDir);
-  Result r = run(std::string(SCANRIG_SIM_BIN) + " station --seed 1000 --photos 12 --only-photos 1 -o " +
-                 kRegDir + "/st");
+  Result r = run(std::string(SCANRIG_SIM_BIN) +
+                 " station --seed 1000 --photos 12 --only-photos 1 -o " + kRegDir + "/st");
   ASSERT_EQ(r.code, 0) << r.out;
   std::ifstream meta(kRegDir + "/st/photos/01.json");
   std::string text((std::istreambuf_iterator<char>(meta)), std::istreambuf_iterator<char>());
   const auto at = text.find("\"pan_deg\":");
   ASSERT_NE(at, std::string::npos);
   const double pan = std::stod(text.substr(at + 10));
-  const std::string base = std::string(SCANRIG_BIN) + " register " + kRegDir + "/st/scan.ptx " + kRegDir +
-                           "/st/photos/01.png --config " + kRegDir + "/st/rig.toml";
+  const std::string base = std::string(SCANRIG_BIN) + " register " + kRegDir + "/st/scan.ptx " +
+                           kRegDir + "/st/photos/01.png --config " + kRegDir + "/st/rig.toml";
   r = run(base + " --pan-deg " + std::to_string(pan) + " -o " + kRegDir + "/out");
   EXPECT_EQ(r.code, 0) << r.out;
   EXPECT_FALSE(std::filesystem::exists(kRegDir + "/st/photos/00.png"));  // not asked for
