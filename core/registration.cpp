@@ -459,20 +459,10 @@ std::vector<Placement> search_placements(const Scan& scan, const cv::Mat& photo_
           const double cap = ropt.distance_cap_px * scale;
           const double fwd = chamfer_cost(pts, dist, t, scale / sxy, cap, 0.3);
           if (fwd < 0) continue;
-          double bwd = 0;
-          int nb = 0;
-          for (const cv::Point2f& q : photo_edges) {
-            const cv::Point2d p = t.to_reflectance(q);
-            const int c = int(std::lround(p.x)), r = int(std::lround(p.y));
-            // Photo edges beyond the scan's ends cost the cap: no evidence.
-            const float d = (c < 0 || r < 0 || c >= refl_dist.cols || r >= refl_dist.rows)
-                                ? float(cap)
-                                : std::min(refl_dist.at<float>(r, c), float(cap));
-            bwd += d;
-            ++nb;
-          }
-          if (nb < 20) continue;
-          const double cost = 0.5 * (fwd + bwd / nb);
+          // Photo edges beyond the scan's ends cost the cap: no evidence there.
+          const double bwd = backward_chamfer_cost(photo_edges, refl_dist, {0, 0}, t, cap, true);
+          if (bwd < 0) continue;
+          const double cost = 0.5 * (fwd + bwd);
           PlanarTransform full = t;
           full.rect_centre = {cc, rr};
           full.sx = sx_cell;

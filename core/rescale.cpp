@@ -79,6 +79,27 @@ double chamfer_cost(const std::vector<cv::Point2f>& refl_edges, const cv::Mat& d
   return sum / inside;
 }
 
+double backward_chamfer_cost(const std::vector<cv::Point2f>& photo_edges, const cv::Mat& refl_dist,
+                             cv::Point origin, const PlanarTransform& t, double cap,
+                             bool outside_costs_cap) {
+  double sum = 0;
+  int n = 0;
+  for (const cv::Point2f& q : photo_edges) {
+    const cv::Point2d p = t.to_reflectance(q);
+    const int c = int(std::lround(p.x)) - origin.x, r = int(std::lround(p.y)) - origin.y;
+    if (c < 0 || r < 0 || c >= refl_dist.cols || r >= refl_dist.rows) {
+      if (outside_costs_cap) {
+        sum += cap;
+        ++n;
+      }
+      continue;
+    }
+    sum += std::min<double>(refl_dist.at<float>(r, c), cap);
+    ++n;
+  }
+  return n < 20 ? -1 : sum / n;
+}
+
 namespace {
 
 struct Level {
@@ -178,18 +199,10 @@ RescaleResult rescale(const cv::Mat& reflectance8, const cv::Mat& photo_bgr,
     const double fwd = chamfer_cost(lv.edges, lv.dist, tl, lv.photo_scale, cap * lv.refl_scale,
                                     opt.min_inside_fraction);
     if (fwd < 0) return -1.0;
-    double bwd = 0;
-    int n = 0;
-    for (const cv::Point2f& q : lv.photo_edges) {
-      const cv::Point2d p = tl.to_reflectance(q);
-      const int c = int(std::lround(p.x)) - lv.refl_origin.x,
-                r = int(std::lround(p.y)) - lv.refl_origin.y;
-      if (c < 0 || r < 0 || c >= lv.refl_dist.cols || r >= lv.refl_dist.rows) continue;
-      bwd += std::min<double>(lv.refl_dist.at<float>(r, c), cap * lv.refl_scale);
-      ++n;
-    }
-    if (n < 20) return -1.0;
-    return 0.5 * (fwd + bwd / n) / lv.refl_scale;
+    const double bwd = backward_chamfer_cost(lv.photo_edges, lv.refl_dist, lv.refl_origin, tl,
+                                             cap * lv.refl_scale, false);
+    if (bwd < 0) return -1.0;
+    return 0.5 * (fwd + bwd) / lv.refl_scale;
   };
   if (res.reflectance_edges < 30 || res.photo_edges < 30) {
     res.message = "too few edges to rescale (reflectance " + std::to_string(res.reflectance_edges) +

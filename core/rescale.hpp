@@ -70,4 +70,13 @@ RescaleResult rescale(const cv::Mat& reflectance8, const cv::Mat& photo_bgr,
 double chamfer_cost(const std::vector<cv::Point2f>& refl_edges, const cv::Mat& photo_distance,
                     const PlanarTransform& t, double photo_scale, double cap, double min_inside);
 
+// The other direction: mean truncated distance from photo edge points (full
+// photo pixels) to the reflectance edges (distance map `refl_dist`, whose
+// (0, 0) is reflectance pixel `origin`) under `t`. Points that land outside
+// the map cost `cap` when `outside_costs_cap`, else are skipped; -1 when
+// fewer than 20 points count.
+double backward_chamfer_cost(const std::vector<cv::Point2f>& photo_edges, const cv::Mat& refl_dist,
+                             cv::Point origin, const PlanarTransform& t, double cap,
+                             bool outside_costs_cap);
+
 }  // namespace scanrig
