@@ -70,8 +70,8 @@ struct RegistrationOptions {
   // The camera is trusted only where its control points were: a calibration
   // from one corner of the photo extrapolates badly (beyond the paper).
   double gate_min_coverage = 0.25;
-  double gate_max_rms_px = 6.0;
-  double gate_mean_edge_px = 1.0;  // capped mean edge distance (reflectance px)
+  double gate_max_rms_px = 5.0;
+  double gate_mean_edge_px = 0.85;  // capped mean edge distance (reflectance px)
 };
 
 // Where the photo is expected in the reflectance image.
