@@ -97,10 +97,14 @@ int run_register(const RegisterArgs& a, std::ostream& out, std::ostream& err) {
     if (!r) return bad("--rect '" + a.rect + "': expected x,y,w,h with positive width and height");
     const double roll = rig ? rig->mount.roll_deg * CV_PI / 180 : 0;
     place = Placement{PlanarTransform::from_rect(*r, photo->bgr.size(), -roll), "rect"};
-  } else if (a.pan_deg) {
+  }
+  // The head angle: given, or recorded beside the photo (photos/NN.json)
+  // when the rig is described.
+  std::optional<double> pan = a.pan_deg;
+  if (!pan && a.rect.empty() && rig && photo->pan_deg) pan = photo->pan_deg;
+  if (!place && pan) {
     if (!rig) return bad("--pan-deg needs --config (the rig's nominal mount and lens)");
-    place =
-        predict_placement(scan, photo->bgr.size(), rig->camera.focal_px, rig->mount, *a.pan_deg);
+    place = predict_placement(scan, photo->bgr.size(), rig->camera.focal_px, rig->mount, *pan);
     if (!place) return bad("cannot predict the photo's area from the pan angle");
   }
 
@@ -109,8 +113,8 @@ int run_register(const RegisterArgs& a, std::ostream& out, std::ostream& err) {
     // The rig's description: the lens, and where the mount puts the camera.
     CameraPrior prior;
     prior.focal_px = rig->camera.focal_px;
-    if (a.pan_deg) {
-      const Eigen::Isometry3d pose = camera_from_laser(*a.pan_deg, rig->mount);
+    if (pan) {
+      const Eigen::Isometry3d pose = camera_from_laser(*pan, rig->mount);
       prior.rotation = pose.linear();
       prior.centre_laser = -pose.linear().transpose() * pose.translation();
       prior.centre_sigma_m = 0.05;

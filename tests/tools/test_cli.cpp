@@ -94,6 +94,10 @@ TEST(CliRegister, RegistersAStationPhotoAndReportsIt) {
   for (const char* f : {"camera.yml", "report.json", "edges_initial.png", "edges_rescaled.png",
                         "edges_calibrated.png", "matches.png"})
     EXPECT_TRUE(std::filesystem::exists(kRegDir + "/out/" + f)) << f;
+  // The pan angle recorded beside the photo serves when none is given.
+  r = run(base + " -o " + kRegDir + "/out2");
+  EXPECT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("pan placement"), std::string::npos) << r.out;
   r = run(std::string(SCANRIG_BIN) + " info " + kRegDir + "/out/camera.yml");
   EXPECT_EQ(r.code, 0) << r.out;
   EXPECT_NE(r.out.find("success 1"), std::string::npos) << r.out;
