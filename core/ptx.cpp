@@ -155,9 +155,7 @@ Orientation decide_orientation(const std::vector<float>& az, const std::vector<f
   return o;
 }
 
-Result<Scan> parse_one(LineReader& in, std::string_view first_line, const std::string& name,
-                       const PtxReadOptions& options) {
-  (void)name;
+Result<Scan> parse_one(LineReader& in, std::string_view first_line, const PtxReadOptions& options) {
   auto ncols = parse_count(in, first_line, "column");
   if (!ncols) return std::unexpected(ncols.error());
   std::string_view line;
@@ -286,7 +284,7 @@ Result<std::vector<Scan>> parse_ptx(std::string_view text, const std::string& na
   std::vector<Scan> scans;
   std::string_view line;
   while (in.next_nonblank(line)) {
-    auto s = parse_one(in, line, name, options);
+    auto s = parse_one(in, line, options);
     if (!s) return std::unexpected(s.error());
     scans.push_back(std::move(*s));
   }

@@ -59,7 +59,7 @@ int info_scan(const std::string& path, const InfoOptions& opt, std::ostream& out
   for (size_t i = 0; i < scans->size(); ++i) {
     const Scan& s = (*scans)[i];
     std::vector<float> ranges, refl;
-    float az_min = 1e9f, az_max = -1e9f, el_min = 1e9f, el_max = -1e9f;
+    float el_min = 1e9f, el_max = -1e9f;
     for (int r = 0; r < s.rows; ++r)
       for (int c = 0; c < s.cols; ++c) {
         if (!s.valid(r, c)) continue;
@@ -72,8 +72,6 @@ int info_scan(const std::string& path, const InfoOptions& opt, std::ostream& out
     const double az_first = s.azimuth_rad(s.rows / 2, 0),
                  az_last = s.azimuth_rad(s.rows / 2, s.cols - 1);
     double span = std::fmod(az_first - az_last + 4 * std::numbers::pi, 2 * std::numbers::pi);
-    (void)az_min;
-    (void)az_max;
     const int valid = s.valid_count();
     out << "scan " << i << ": " << s.rows << " rows x " << s.cols << " columns, " << valid
         << " returns (" << std::fixed << std::setprecision(1)
