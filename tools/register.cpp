@@ -207,7 +207,7 @@ int run_register(const RegisterArgs& a, std::ostream& out, std::ostream& err) {
     cv::imwrite(a.out_dir + "/matches.png",
                 draw_matches(refl8, photo->bgr, rep.matches, rep.inlier_mask));
   }
-  out << (rep.success ? "registered" : "FAILED") << ": " << rep.reason << " ("
+  out << (rep.success ? "" : "FAILED: ") << rep.reason << " ("
       << rep.placement.source << " placement, " << rep.times.total_s << " s)\n";
   return rep.success ? 0 : 3;
 }
