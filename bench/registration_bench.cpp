@@ -1,7 +1,8 @@
 // Registration accuracy against ground truth over many seeded stations, in
 // the three placement modes (user rectangle, pan angle, nothing), with the
 // per-stage times at the paper's resolution. Prints a table, writes JSON.
-// Usage: registration_bench [--stations N] [--photos K] [--modes rect,pan,none] [--json FILE]
+// Usage: registration_bench [--stations N] [--photos K] [--modes rect,pan,none]
+//                           [--ransac ours|paper] [--json FILE]
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -90,6 +91,7 @@ cv::Rect2d user_rect(const Scan& scan, const OpenCvCamera& truth, std::mt19937& 
 int main(int argc, char** argv) {
   int stations = 30, photos = 12;
   std::string modes_arg = "rect,pan,none", json_path = "bench-registration.json";
+  bool paper_ransac = false;  // --ransac paper: 5 trials, a third of the pairs, 15 px (section 3.2)
   for (int i = 1; i + 1 < argc; i += 2) {
     if (!std::strcmp(argv[i], "--stations"))
       stations = std::max(1, std::atoi(argv[i + 1]));
@@ -99,6 +101,8 @@ int main(int argc, char** argv) {
       modes_arg = argv[i + 1];
     else if (!std::strcmp(argv[i], "--json"))
       json_path = argv[i + 1];
+    else if (!std::strcmp(argv[i], "--ransac"))
+      paper_ransac = !std::strcmp(argv[i + 1], "paper");
   }
   std::vector<std::string> modes;
   {
@@ -122,6 +126,12 @@ int main(int argc, char** argv) {
       for (const std::string& mode : modes) {
         std::optional<Placement> place;
         RegistrationOptions ro;
+        if (paper_ransac) {
+          ro.ransac.adaptive = false;
+          ro.ransac.min_trials = 5;
+          ro.ransac.sample_size = -3;  // a third of the pairs, resolved per call
+          ro.ransac.threshold = 15;
+        }
         CameraPrior prior;
         prior.focal_px = st.nominal.camera.focal_px;
         prior.centre_laser = Eigen::Vector3d::Zero();

@@ -29,8 +29,10 @@ concept RansacEstimator = requires(const E& e, std::span<const int> idx, const t
 
 struct RansacOptions {
   double threshold = 15;  // inlier residual; paper section 3.2: 15 pixels
-  int sample_size = 0;    // 0: the estimator's minimal sample; paper: a third of the pairs
-  int min_trials = 5;     // paper: 5 trials (fixed)
+  // 0: the estimator's minimal sample; -k: a k-th of the correspondences
+  // (paper section 3.2: -3, a third of the pairs); k > 0: k correspondences.
+  int sample_size = 0;
+  int min_trials = 5;  // paper: 5 trials (fixed)
   int max_trials = 2000;
   double confidence = 0.999;  // adaptive stop: P(at least one all-inlier sample)
   bool adaptive = true;       // false: exactly min_trials trials, as the paper
@@ -54,8 +56,10 @@ RansacReport<typename E::Model> ransac(const E& est, const RansacOptions& opt) {
   using Model = typename E::Model;
   RansacReport<Model> rep;
   const int n = est.size();
-  const int k =
-      opt.sample_size > 0 ? std::max(opt.sample_size, est.min_sample()) : est.min_sample();
+  const int requested = opt.sample_size > 0   ? opt.sample_size
+                        : opt.sample_size < 0 ? n / -opt.sample_size
+                                              : 0;
+  const int k = std::max(requested, est.min_sample());
   if (n < k) {
     rep.stop = RansacStop::kTooFewPoints;
     rep.message =

@@ -189,7 +189,7 @@ TEST(Ransac, PaperSettingsRunExactlyFiveTrials) {
   const TsaiEstimator est(pts, truth.width, truth.height, TsaiOptions{});
   RansacOptions o;  // paper section 3.2: 5 trials, a third of the pairs, 15 px
   o.adaptive = false;
-  o.sample_size = static_cast<int>(pts.size()) / 3;
+  o.sample_size = -3;  // a third of the pairs
   const auto rep = ransac(est, o);
   EXPECT_EQ(rep.trials, 5);
   EXPECT_EQ(rep.stop, RansacStop::kFixedTrials);
