@@ -652,10 +652,9 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
   // 4. Iterative calibration (section 5): corners in the reflectance and in
   // the re-projected red channel, matched to their best neighbour by dfd.
   t0 = Clock::now();
+  cv::Mat rr = first, rr_mask = rmask;  // the current camera's re-projection
   for (int it = 0; it < opt.max_iterations; ++it) {
-    cv::Mat m;
-    const cv::Mat rr = reproject_channel(scan, photo_bgr, cam, 2, &m);
-    const cv::Mat mv = m & valid;
+    const cv::Mat mv = rr_mask & valid;
     const cv::Mat g_r = gradient_image(refl8, mv), g_rr = gradient_image(rr, mv);
     const auto c_refl = harris_corners(refl8, mv, opt.match);
     const auto c_rr = opt.match.iterative_corner_to_corner ? harris_corners(rr, mv, opt.match)
@@ -700,6 +699,8 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
     rep.iterations.push_back({static_cast<int>(next.size()), c2.num_inliers, med2, better});
     if (!better) break;
     cam = *c2.camera;
+    rr = again;
+    rr_mask = m2;
     med = med2;
     agree = agree2;
     final_pts = next;
