@@ -41,16 +41,14 @@ double pct(std::vector<double> v, double q) {
 // camera sees (every 3rd cell).
 void score(const Scan& scan, const OpenCvCamera& truth, const TsaiCamera& est, Sample& s) {
   std::vector<double> e;
-  const double rmax = 1.02 * truth.max_ideal_radius();
+  const double rmax = truth.max_ideal_radius();
   for (int r = 0; r < scan.rows; r += 3)
     for (int c = 0; c < scan.cols; c += 3) {
       if (!scan.valid(r, c)) continue;
       const cv::Vec3f v = scan.xyz_m(r, c);
       const Eigen::Vector3d X(v[0], v[1], v[2]);
       // Only what the true camera really sees (no ghosts of the polynomial).
-      const Eigen::Vector3d xc = truth.to_camera(X);
-      if (xc.z() <= 0 || std::hypot(xc.x() / xc.z(), xc.y() / xc.z()) > rmax) continue;
-      const auto pt = truth.project(X);
+      const auto pt = truth.project_in_view(X, rmax);
       if (!pt || pt->x() < 0 || pt->y() < 0 || pt->x() >= truth.width || pt->y() >= truth.height)
         continue;
       const auto pe = est.project(X);
@@ -66,14 +64,12 @@ void score(const Scan& scan, const OpenCvCamera& truth, const TsaiCamera& est, S
 // footprint in the reflectance image, off by a few percent.
 cv::Rect2d user_rect(const Scan& scan, const OpenCvCamera& truth, std::mt19937& g) {
   std::vector<cv::Point2f> pts;
-  const double rmax = 1.02 * truth.max_ideal_radius();
+  const double rmax = truth.max_ideal_radius();
   for (int r = 0; r < scan.rows; r += 2)
     for (int c = 0; c < scan.cols; c += 2) {
       if (!scan.valid(r, c)) continue;
       const cv::Vec3f v = scan.xyz_m(r, c);
-      const Eigen::Vector3d xc = truth.to_camera({v[0], v[1], v[2]});
-      if (xc.z() <= 0 || std::hypot(xc.x() / xc.z(), xc.y() / xc.z()) > rmax) continue;
-      const auto p = truth.project({v[0], v[1], v[2]});
+      const auto p = truth.project_in_view({v[0], v[1], v[2]}, rmax);
       if (p && p->x() >= 0 && p->y() >= 0 && p->x() < truth.width && p->y() < truth.height)
         pts.emplace_back(float(c), float(r));
     }

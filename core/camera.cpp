@@ -52,11 +52,15 @@ double OpenCvCamera::max_ideal_radius() const {
 }
 
 std::optional<Eigen::Vector2d> OpenCvCamera::project_in_view(const Eigen::Vector3d& x_laser) const {
+  return project_in_view(x_laser, max_ideal_radius());
+}
+
+std::optional<Eigen::Vector2d> OpenCvCamera::project_in_view(const Eigen::Vector3d& x_laser,
+                                                             double max_radius) const {
   const Eigen::Vector3d xc = to_camera(x_laser);
   if (xc.z() <= 1e-9) return std::nullopt;
   const Eigen::Vector2d xn(xc.x() / xc.z(), xc.y() / xc.z());
-  // Cached per camera would be faster; callers that loop hoist it themselves.
-  if (xn.norm() > 1.02 * max_ideal_radius()) return std::nullopt;
+  if (xn.norm() > 1.02 * max_radius) return std::nullopt;
   const auto p = project(x_laser);
   if (!p || p->x() < -0.5 || p->y() < -0.5 || p->x() > width - 0.5 || p->y() > height - 0.5)
     return std::nullopt;

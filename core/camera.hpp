@@ -33,6 +33,9 @@ struct OpenCvCamera {
   // such points inside the image (ghosts); they are rejected by comparing
   // the ideal radius with the image corners'.
   std::optional<Eigen::Vector2d> project_in_view(const Eigen::Vector3d& x_laser) const;
+  // The same with max_ideal_radius() computed once by the caller (loops).
+  std::optional<Eigen::Vector2d> project_in_view(const Eigen::Vector3d& x_laser,
+                                                 double max_ideal_radius) const;
   double max_ideal_radius() const;  // largest ideal normalised radius of the image corners
   Eigen::Vector3d centre_laser() const { return -R.transpose() * t; }
 };

@@ -492,13 +492,6 @@ std::vector<Placement> search_placements(const Scan& scan, const cv::Mat& photo_
   return out;
 }
 
-std::optional<Placement> search_placement(const Scan& scan, const cv::Mat& photo_bgr,
-                                          const RescaleOptions& ropt) {
-  const auto all = search_placements(scan, photo_bgr, 1, ropt, std::nullopt);
-  if (all.empty()) return std::nullopt;
-  return all.front();
-}
-
 RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& photo_bgr,
                                            const RegistrationOptions& options,
                                            const std::optional<TsaiCamera>& intrinsics,

@@ -123,8 +123,6 @@ std::optional<Placement> predict_placement(const Scan& scan, cv::Size photo_size
 std::vector<Placement> search_placements(const Scan& scan, const cv::Mat& photo_bgr, int candidates,
                                          const RescaleOptions& options = {},
                                          std::optional<double> known_focal_px = std::nullopt);
-std::optional<Placement> search_placement(const Scan& scan, const cv::Mat& photo_bgr,
-                                          const RescaleOptions& options = {});
 
 RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
                                   const Placement& placement,

@@ -13,12 +13,13 @@ namespace {
 // Median reprojection error against the truth over the scan points it sees.
 double median_error(const Scan& scan, const OpenCvCamera& truth, const TsaiCamera& est) {
   std::vector<double> e;
+  const double rmax = truth.max_ideal_radius();
   for (int r = 0; r < scan.rows; r += 4)
     for (int c = 0; c < scan.cols; c += 4) {
       if (!scan.valid(r, c)) continue;
       const cv::Vec3f v = scan.xyz_m(r, c);
       const Eigen::Vector3d X(v[0], v[1], v[2]);
-      const auto pt = truth.project_in_view(X);
+      const auto pt = truth.project_in_view(X, rmax);
       if (!pt) continue;
       const auto pe = est.project(X);
       e.push_back(pe ? (*pe - *pt).norm() : 1e6);
