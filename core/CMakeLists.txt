@@ -8,6 +8,8 @@ add_library(scanrig_core
   rescale.cpp
   registration.cpp
   ptx.cpp
+  mesh.cpp
+  texture.cpp
 )
 target_include_directories(scanrig_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(scanrig_core

@@ -7,7 +7,7 @@ packages=(
   g++ cmake ninja-build pkg-config git
   libopencv-dev libeigen3-dev libspdlog-dev libserialport-dev libgpiod-dev
   linux-libc-dev libsystemd-dev libtomlplusplus-dev nlohmann-json3-dev libcli11-dev
-  libgtest-dev libgmock-dev libbenchmark-dev
+  libgtest-dev libgmock-dev libbenchmark-dev libtinygltf-dev
 )
 
 missing=()

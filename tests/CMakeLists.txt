@@ -17,6 +17,10 @@ scanrig_test(core_tests LABEL unit
 scanrig_test(registration_tests LABEL unit
   SOURCES core/test_registration.cpp
   LIBS scanrig_core scanrig_sim)
+find_package(TinyGLTF REQUIRED)
+scanrig_test(texture_tests LABEL unit
+  SOURCES core/test_texture.cpp
+  LIBS scanrig_core scanrig_sim TinyGLTF::TinyGLTF)
 scanrig_test(config_tests LABEL unit
   SOURCES config/test_rig_config.cpp
   LIBS scanrig_config)
