@@ -3,3 +3,6 @@ target_link_libraries(foundation_bench PRIVATE scanrig_sim nlohmann_json::nlohma
 
 add_executable(registration_bench registration_bench.cpp)
 target_link_libraries(registration_bench PRIVATE scanrig_sim scanrig_core nlohmann_json::nlohmann_json scanrig_warnings)
+
+add_executable(texture_bench texture_bench.cpp)
+target_link_libraries(texture_bench PRIVATE scanrig_sim scanrig_tools scanrig_core nlohmann_json::nlohmann_json scanrig_warnings)

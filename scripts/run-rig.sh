@@ -1,25 +1,29 @@
 #!/usr/bin/env bash
 # The README's main job: builds scanrig and runs it on simulated hardware.
-# Today (foundation stage) that is the world simulator: it writes a station
-# dataset with ground truth and shows what is in it. OUT=DIR picks the
-# output folder (default: out/), SEED=N the world.
+# Until the daemon and the hardware simulators land, the simulated rig is
+# the world simulator: it writes a station dataset (scan, photos at the
+# planned pan positions, ground truth), and the offline pipeline
+# (`scanrig process`) registers every photo and writes the texture map and
+# the textured model. OUT=DIR picks the output folder (default: out/),
+# SEED=N the world, SCENE=laboratory|farmhouse the scene.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/build.sh default
 out="${OUT:-out}"
 seed="${SEED:-1}"
+scene="${SCENE:-laboratory}"
 bin=build/default
 station="$out/station-$seed"
-rm -rf "$station"
-"$bin/simulators/scanrig-sim" station --seed "$seed" -o "$station"
-"$bin/tools/scanrig" info "$station/scan.ptx"
-"$bin/tools/scanrig" info "$station/rig.toml"
-"$bin/tools/scanrig" info "$station/truth/00.json"
+result="$out/result-$seed"
+rm -rf "$station" "$result"
+"$bin/simulators/scanrig-sim" station --seed "$seed" --scene "$scene" -o "$station"
+"$bin/tools/scanrig" process "$station" -o "$result"
 echo
-echo "Station written to $station:"
-echo "  scan.ptx                the laser scan (PTX)"
-echo "  preview/reflectance.png the laser's reflectance image"
-echo "  photos/NN.png           the photos, one per pan position (NN.json: pan angle, time)"
-echo "  truth/                  ground-truth cameras and the true colour of every scan cell"
-echo "  rig.toml                the nominal rig, as a field engineer describes it"
-echo "Look at $station/preview/reflectance.png next to $station/photos/00.png."
+echo "Station (the simulated rig's data) in $station; results in $result:"
+echo "  texture_borders.png  the colour texture map with each photo's area outlined (paper Fig. 8b)"
+echo "  texture.png          the texture map in the laser grid"
+echo "  coverage.png         how many photos cover each cell"
+echo "  model.glb            the textured 3D model (open in a browser glTF viewer or Blender)"
+echo "  model.obj/.ply       the same model for other tools"
+echo "  registration/NN/     per photo: camera.yml, report.json, edge overlays (paper Figs. 3-5)"
+echo "Compare $result/texture.png with the truth, $station/truth/texture.png."

@@ -59,53 +59,29 @@ cv::Rect area(const RegistrationReport& r, cv::Size grid) {
 
 }  // namespace
 
-int run_register(const RegisterArgs& a, std::ostream& out, std::ostream& err) {
-  auto bad = [&](const std::string& m) {
-    err << "scanrig register: " << m << "\n";
-    return 2;
-  };
-  auto scans = read_ptx(a.scan);
-  if (!scans) return bad(scans.error().message);
-  if (a.scan_index < 0 || a.scan_index >= static_cast<int>(scans->size()))
-    return bad(a.scan + ": has " + std::to_string(scans->size()) + " scan(s), no index " +
-               std::to_string(a.scan_index));
-  const Scan& scan = (*scans)[a.scan_index];
-  auto photo = read_photo(a.photo);
-  if (!photo) return bad(photo.error().message);
-  std::optional<RigConfig> rig;
-  if (!a.config.empty()) {
-    auto c = load_rig_config(a.config);
-    if (!c) return bad(c.error().message);
-    rig = *c;
-  }
-  std::optional<TsaiCamera> intrinsics;
-  if (!a.intrinsics.empty()) {
-    auto f = read_camera_yml(a.intrinsics, true);
-    if (!f) return bad(f.error().message);
-    if (f->camera.width != photo->bgr.cols || f->camera.height != photo->bgr.rows)
-      return bad(a.intrinsics + ": intrinsics are for " + std::to_string(f->camera.width) + " x " +
-                 std::to_string(f->camera.height) + " images, the photo is " +
-                 std::to_string(photo->bgr.cols) + " x " + std::to_string(photo->bgr.rows));
-    intrinsics = from_opencv(f->camera).camera;
-  }
-
+Result<RegistrationReport> register_with_rig(const Scan& scan, const Photo& photo_in,
+                                             const RegisterInputs& in) {
+  const Photo* photo = &photo_in;
+  const std::optional<RigConfig>& rig = in.rig;
+  const std::optional<TsaiCamera>& intrinsics = in.intrinsics;
   // Where to start: the user's rectangle, the pan angle with the rig's
   // nominal mount, or a search over the whole panorama.
   std::optional<Placement> place;
-  if (!a.rect.empty()) {
-    const auto r = parse_rect(a.rect);
-    if (!r) return bad("--rect '" + a.rect + "': expected x,y,w,h with positive width and height");
+  if (in.rect) {
     const double roll = rig ? rig->mount.roll_deg * CV_PI / 180 : 0;
-    place = Placement{PlanarTransform::from_rect(*r, photo->bgr.size(), -roll), "rect"};
+    place = Placement{PlanarTransform::from_rect(*in.rect, photo->bgr.size(), -roll), "rect"};
   }
   // The head angle: given, or recorded beside the photo (photos/NN.json)
   // when the rig is described.
-  std::optional<double> pan = a.pan_deg;
-  if (!pan && a.rect.empty() && rig && photo->pan_deg) pan = photo->pan_deg;
+  std::optional<double> pan = in.pan_deg;
+  if (!pan && !in.rect && rig && photo->pan_deg) pan = photo->pan_deg;
   if (!place && pan) {
-    if (!rig) return bad("--pan-deg needs --config (the rig's nominal mount and lens)");
+    if (!rig)
+      return fail(ErrorCode::kInvalidInput,
+                  "--pan-deg needs --config (the rig's nominal mount and lens)");
     place = predict_placement(scan, photo->bgr.size(), rig->camera.focal_px, rig->mount, *pan);
-    if (!place) return bad("cannot predict the photo's area from the pan angle");
+    if (!place)
+      return fail(ErrorCode::kInvalidInput, "cannot predict the photo's area from the pan angle");
   }
 
   RegistrationOptions ropt;
@@ -129,9 +105,19 @@ int run_register(const RegisterArgs& a, std::ostream& out, std::ostream& err) {
                                      ? register_photo(scan, photo->bgr, *place, ropt, intrinsics)
                                      : register_photo_anywhere(scan, photo->bgr, ropt, intrinsics);
 
+  return rep;
+}
+
+Result<RegistrationReport> register_and_write(const Scan& scan, const Photo& photo_in,
+                                              const RegisterInputs& in,
+                                              const std::string& out_dir) {
+  const Photo* photo = &photo_in;
+  auto registered = register_with_rig(scan, photo_in, in);
+  if (!registered) return registered;
+  const RegistrationReport& rep = *registered;
   std::error_code ec;
-  std::filesystem::create_directories(a.out_dir, ec);
-  if (ec) return bad(a.out_dir + ": cannot create: " + ec.message());
+  std::filesystem::create_directories(out_dir, ec);
+  if (ec) return fail(ErrorCode::kIo, out_dir + ": cannot create: " + ec.message());
   CameraFile cf;
   cf.success = rep.success;
   if (rep.camera) {
@@ -144,7 +130,7 @@ int run_register(const RegisterArgs& a, std::ostream& out, std::ostream& err) {
     cf.camera.K << photo->bgr.cols, 0, photo->bgr.cols / 2.0, 0, photo->bgr.cols,
         photo->bgr.rows / 2.0, 0, 0, 1;
   }
-  if (auto w = write_camera_yml(a.out_dir + "/camera.yml", cf); !w) return bad(w.error().message);
+  if (auto w = write_camera_yml(out_dir + "/camera.yml", cf); !w) return std::unexpected(w.error());
 
   nlohmann::ordered_json j;
   j["success"] = rep.success;
@@ -181,7 +167,7 @@ int run_register(const RegisterArgs& a, std::ostream& out, std::ostream& err) {
                    {"accepted", it.accepted}});
   j["iterations"] = its;
   if (rep.exported) j["opencv_export_max_residual_px"] = rep.exported->max_residual_px;
-  std::ofstream(a.out_dir + "/report.json") << j.dump(1) << "\n";
+  std::ofstream(out_dir + "/report.json") << j.dump(1) << "\n";
 
   // Diagnostic pictures (the paper's Figs. 3, 4 and 5).
   const cv::Mat refl8 = scan.reflectance_image();
@@ -196,19 +182,64 @@ int run_register(const RegisterArgs& a, std::ostream& out, std::ostream& err) {
       cv::resize(m, o, cv::Size(), 2, 2, cv::INTER_NEAREST);
       return o;
     };
-    cv::imwrite(a.out_dir + "/edges_initial.png", up(draw_edge_overlay(refl8, warped0, wm0)(crop)));
-    cv::imwrite(a.out_dir + "/edges_rescaled.png", up(draw_edge_overlay(refl8, warped, wm)(crop)));
+    cv::imwrite(out_dir + "/edges_initial.png", up(draw_edge_overlay(refl8, warped0, wm0)(crop)));
+    cv::imwrite(out_dir + "/edges_rescaled.png", up(draw_edge_overlay(refl8, warped, wm)(crop)));
     if (rep.camera) {
       cv::Mat m;
       const cv::Mat rr = reproject_channel(scan, photo->bgr, *rep.camera, 2, &m);
-      cv::imwrite(a.out_dir + "/edges_calibrated.png", up(draw_edge_overlay(refl8, rr, m)(crop)));
-      cv::imwrite(a.out_dir + "/reprojected_red.png", up(rr(crop)));
+      cv::imwrite(out_dir + "/edges_calibrated.png", up(draw_edge_overlay(refl8, rr, m)(crop)));
+      cv::imwrite(out_dir + "/reprojected_red.png", up(rr(crop)));
     }
-    cv::imwrite(a.out_dir + "/matches.png",
+    cv::imwrite(out_dir + "/matches.png",
                 draw_matches(refl8, photo->bgr, rep.matches, rep.inlier_mask));
   }
-  out << (rep.success ? "" : "FAILED: ") << rep.reason << " ("
-      << rep.placement.source << " placement, " << rep.times.total_s << " s)\n";
+  return rep;
+}
+
+int run_register(const RegisterArgs& a, std::ostream& out, std::ostream& err) {
+  auto bad = [&](const std::string& m) {
+    err << "scanrig register: " << m << "\n";
+    return 2;
+  };
+  auto scans = read_ptx(a.scan);
+  if (!scans) return bad(scans.error().message);
+  if (a.scan_index < 0 || a.scan_index >= static_cast<int>(scans->size()))
+    return bad(a.scan + ": has " + std::to_string(scans->size()) + " scan(s), no index " +
+               std::to_string(a.scan_index));
+  const Scan& scan = (*scans)[a.scan_index];
+  auto photo = read_photo(a.photo);
+  if (!photo) return bad(photo.error().message);
+  std::optional<RigConfig> rig;
+  if (!a.config.empty()) {
+    auto c = load_rig_config(a.config);
+    if (!c) return bad(c.error().message);
+    rig = *c;
+  }
+  std::optional<TsaiCamera> intrinsics;
+  if (!a.intrinsics.empty()) {
+    auto f = read_camera_yml(a.intrinsics, true);
+    if (!f) return bad(f.error().message);
+    if (f->camera.width != photo->bgr.cols || f->camera.height != photo->bgr.rows)
+      return bad(a.intrinsics + ": intrinsics are for " + std::to_string(f->camera.width) + " x " +
+                 std::to_string(f->camera.height) + " images, the photo is " +
+                 std::to_string(photo->bgr.cols) + " x " + std::to_string(photo->bgr.rows));
+    intrinsics = from_opencv(f->camera).camera;
+  }
+
+  RegisterInputs in;
+  in.rig = rig;
+  in.intrinsics = intrinsics;
+  in.pan_deg = a.pan_deg;
+  if (!a.rect.empty()) {
+    in.rect = parse_rect(a.rect);
+    if (!in.rect)
+      return bad("--rect '" + a.rect + "': expected x,y,w,h with positive width and height");
+  }
+  auto done = register_and_write(scan, *photo, in, a.out_dir);
+  if (!done) return bad(done.error().message);
+  const RegistrationReport& rep = *done;
+  out << (rep.success ? "" : "FAILED: ") << rep.reason << " (" << rep.placement.source
+      << " placement, " << rep.times.total_s << " s)\n";
   return rep.success ? 0 : 3;
 }
 

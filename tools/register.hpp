@@ -2,9 +2,16 @@
 // with camera.yml, report.json and diagnostic pictures.
 #pragma once
 
+#include <opencv2/core.hpp>
 #include <optional>
 #include <ostream>
 #include <string>
+
+#include "config/rig_config.hpp"
+#include "core/error.hpp"
+#include "core/photo.hpp"
+#include "core/registration.hpp"
+#include "core/scan.hpp"
 
 namespace scanrig {
 
@@ -15,6 +22,23 @@ struct RegisterArgs {
   std::string config, intrinsics;
   int scan_index = 0;
 };
+
+// One registration as `scanrig register` does it, on data already loaded:
+// the start from the rectangle, else the pan angle (given, or from the
+// photo's metadata when the rig is known), else a search of the panorama;
+// the rig's lens and mount as priors. Writes camera.yml, report.json and the
+// pictures into out_dir. Errors: bad input (the pan angle without a rig, an
+// output folder that cannot be written).
+struct RegisterInputs {
+  std::optional<cv::Rect2d> rect;
+  std::optional<double> pan_deg;
+  std::optional<RigConfig> rig;
+  std::optional<TsaiCamera> intrinsics;
+};
+Result<RegistrationReport> register_with_rig(const Scan& scan, const Photo& photo,
+                                             const RegisterInputs& in);
+Result<RegistrationReport> register_and_write(const Scan& scan, const Photo& photo,
+                                              const RegisterInputs& in, const std::string& out_dir);
 
 // Returns the exit code: 0 registered, 3 failed the quality gate, 2 bad input.
 int run_register(const RegisterArgs& args, std::ostream& out, std::ostream& err);

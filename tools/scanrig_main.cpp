@@ -4,6 +4,7 @@
 
 #include "tools/info.hpp"
 #include "tools/register.hpp"
+#include "tools/texture.hpp"
 
 int main(int argc, char** argv) {
   CLI::App app{"scanrig: offline registration, texturing and inspection of rig data"};
@@ -31,7 +32,40 @@ int main(int argc, char** argv) {
   reg->add_option("--scan-index", ra.scan_index, "which scan of a multi-scan PTX")
       ->capture_default_str();
 
+  auto* tex = app.add_subcommand(
+      "texture", "re-project registered photos into the scan: texture map and textured model");
+  scanrig::TextureArgs ta;
+  tex->add_option("SCAN", ta.scan, "structured scan (.ptx)")->required();
+  tex->add_option("PHOTO", ta.photos, "photos, in the order of their --camera files")->required();
+  tex->add_option("--camera", ta.cameras, "camera.yml of a photo (once per photo, in order)")
+      ->required()
+      ->allow_extra_args(false);  // one file per --camera: the photos follow
+  tex->add_option("-o,--output", ta.out_dir, "output directory")->required();
+  tex->add_option("--blend", ta.blend, "average, rectangular, weighted (paper) or multiband")
+      ->capture_default_str();
+  tex->add_option("--zoom", ta.zoom, "texture cells per scan cell along each axis (1-8)")
+      ->capture_default_str();
+  tex->add_option("--scan-index", ta.scan_index, "which scan of a multi-scan PTX")
+      ->capture_default_str();
+  tex->add_option("--threads", ta.threads, "worker threads (0: one per core)")
+      ->capture_default_str();
+
+  auto* proc = app.add_subcommand(
+      "process", "a station folder: register every photo, then texture (the offline pipeline)");
+  scanrig::ProcessArgs pa;
+  proc->add_option("STATIONDIR", pa.station, "station dataset (rig.toml, scan.ptx, photos/)")
+      ->required();
+  proc->add_option("-o,--output", pa.out_dir, "output directory")->required();
+  proc->add_option("--blend", pa.blend, "average, rectangular, weighted (paper) or multiband")
+      ->capture_default_str();
+  proc->add_option("--zoom", pa.zoom, "texture cells per scan cell along each axis (1-8)")
+      ->capture_default_str();
+  proc->add_option("--threads", pa.threads, "photos registered at once (0: up to 2)")
+      ->capture_default_str();
+
   CLI11_PARSE(app, argc, argv);
+  if (*tex) return scanrig::run_texture(ta, std::cout, std::cerr);
+  if (*proc) return scanrig::run_process(pa, std::cout, std::cerr);
   if (*info) return scanrig::print_info(file, info_opt, std::cout, std::cerr);
   if (*reg) {
     if (*pan_opt) ra.pan_deg = pan;

@@ -114,3 +114,107 @@ TEST(CliRegister, RegistersAStationPhotoAndReportsIt) {
 }
 
 }  // namespace
+
+#include "core/camera_io.hpp"
+
+namespace {
+
+const std::string kTexDir =
+    (std::filesystem::temp_directory_path() / "scanrig_cli_texture").string();
+
+std::string slurp(const std::string& path) {
+  std::ifstream f(path);
+  return std::string((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+}
+
+TEST(CliTexture, TexturesAndExportsAndRejectsBadInput) {
+  std::filesystem::remove_all(kTexDir);
+  const std::string st = kTexDir + "/st";
+  Result r = run(std::string(SCANRIG_SIM_BIN) +
+                 " station --seed 3 --photos 3 --rows 222 --cols 925 -o " + st);
+  ASSERT_EQ(r.code, 0) << r.out;
+  // The true cameras as camera.yml files, as a registration would write them.
+  for (int i = 0; i < 3; ++i) {
+    auto truth = scanrig::read_truth_json(st + "/truth/0" + std::to_string(i) + ".json");
+    ASSERT_TRUE(truth);
+    scanrig::CameraFile f;
+    f.camera = *truth;
+    ASSERT_TRUE(scanrig::write_camera_yml(kTexDir + "/c" + std::to_string(i) + ".yml", f));
+    f.success = false;
+    ASSERT_TRUE(scanrig::write_camera_yml(kTexDir + "/failed" + std::to_string(i) + ".yml", f));
+    f.success = true;
+    f.camera.width = 800;
+    ASSERT_TRUE(scanrig::write_camera_yml(kTexDir + "/narrow" + std::to_string(i) + ".yml", f));
+  }
+  const std::string bin = std::string(SCANRIG_BIN) + " texture " + st + "/scan.ptx ";
+  const std::string photos =
+      " " + st + "/photos/00.png " + st + "/photos/01.png " + st + "/photos/02.png";
+  const std::string cams = " --camera " + kTexDir + "/c0.yml --camera " + kTexDir +
+                           "/c1.yml --camera " + kTexDir + "/c2.yml";
+  r = run(bin + cams + photos + " --blend weighted -o " + kTexDir + "/out");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("textured 3 of 3"), std::string::npos) << r.out;
+  for (const char* f : {"texture.png", "texture_borders.png", "coverage.png", "model.obj",
+                        "model.mtl", "model.ply", "model.glb", "texture_report.json"})
+    EXPECT_TRUE(std::filesystem::exists(kTexDir + "/out/" + f)) << f;
+  r = run(std::string(SCANRIG_BIN) + " info " + kTexDir + "/out/texture.png");
+  EXPECT_NE(r.out.find("925 x 222"), std::string::npos) << r.out;  // the laser grid, like the truth
+  r = run(bin + cams + photos + " --zoom 2 -o " + kTexDir + "/zoom");
+  ASSERT_EQ(r.code, 0) << r.out;
+  r = run(std::string(SCANRIG_BIN) + " info " + kTexDir + "/zoom/texture_x2.png");
+  EXPECT_NE(r.out.find("1850 x 444"), std::string::npos) << r.out;
+  EXPECT_NE(slurp(kTexDir + "/zoom/model.mtl").find("texture_x2.png"), std::string::npos);
+
+  // A failed registration is left out with a warning; nothing usable: exit 3.
+  r = run(bin + " --camera " + kTexDir + "/c0.yml --camera " + kTexDir + "/failed1.yml " + st +
+          "/photos/00.png " + st + "/photos/01.png -o " + kTexDir + "/part");
+  EXPECT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("01 left out"), std::string::npos) << r.out;
+  EXPECT_NE(slurp(kTexDir + "/part/texture_report.json").find("failed registration"),
+            std::string::npos);
+  r = run(bin + " --camera " + kTexDir + "/failed0.yml " + st + "/photos/00.png -o " + kTexDir +
+          "/none");
+  EXPECT_EQ(r.code, 3) << r.out;
+  // Bad input: exit 2, naming the problem.
+  r = run(bin + " --camera " + kTexDir + "/c0.yml" + photos + " -o " + kTexDir + "/bad");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("3 photo(s) but 1 --camera"), std::string::npos) << r.out;
+  r = run(bin + cams + photos + " --blend smooth -o " + kTexDir + "/bad");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("--blend 'smooth'"), std::string::npos) << r.out;
+  std::ofstream(kTexDir + "/broken.yml") << "%YAML:1.0\nimage_width: [\n";
+  r = run(bin + " --camera " + kTexDir + "/broken.yml " + st + "/photos/00.png -o " + kTexDir +
+          "/bad");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("broken.yml"), std::string::npos) << r.out;
+  r = run(bin + " --camera " + kTexDir + "/narrow0.yml " + st + "/photos/00.png -o " + kTexDir +
+          "/bad");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("00.png: 00: the photo is 1536 x 1024 but its camera is for 800 x 1024"),
+            std::string::npos)
+      << r.out;
+  r = run(std::string(SCANRIG_BIN) + " texture " + kTexDir + "/broken.yml --camera " + kTexDir +
+          "/c0.yml " + st + "/photos/00.png -o " + kTexDir + "/bad");
+  EXPECT_EQ(r.code, 2) << r.out;
+}
+
+TEST(CliProcess, RegistersEveryPhotoThenTexturesTheStation) {
+  const std::string dir = kTexDir + "_process";
+  std::filesystem::remove_all(dir);
+  Result r = run(std::string(SCANRIG_SIM_BIN) +
+                 " station --seed 1000 --photos 12 --only-photos 1 -o " + dir + "/st");
+  ASSERT_EQ(r.code, 0) << r.out;
+  r = run(std::string(SCANRIG_BIN) + " process " + dir + "/st -o " + dir + "/out");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("1 of 1 photo(s) registered"), std::string::npos) << r.out;
+  for (const char* f :
+       {"registration/01/camera.yml", "registration/01/report.json",
+        "registration/01/edges_calibrated.png", "texture.png", "texture_borders.png",
+        "coverage.png", "model.glb", "model.obj", "model.ply"})
+    EXPECT_TRUE(std::filesystem::exists(dir + "/out/" + f)) << f;
+  r = run(std::string(SCANRIG_BIN) + " process " + dir + "/nowhere -o " + dir + "/bad");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("not a station folder"), std::string::npos) << r.out;
+}
+
+}  // namespace

@@ -1,0 +1,326 @@
+// Texture map quality and cost against ground truth: simulated stations
+// textured with their true cameras and with the cameras the registration
+// finds, in every blending mode with and without photometric compensation.
+// Colour error against truth/texture.png (mean absolute error per channel
+// over covered cells, in a band around seams and away from them), coverage,
+// occluded cells that took colour anyway, times and peak memory at the
+// paper's resolution next to its Table 1. Prints tables, writes JSON.
+// Usage: texture_bench [--stations N] [--photos K] [--cameras truth,registered] [--json FILE]
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "core/texture.hpp"
+#include "simulators/station.hpp"
+#include "simulators/worlds.hpp"
+#include "tools/register.hpp"
+
+namespace {
+
+using namespace scanrig;
+using Clock = std::chrono::steady_clock;
+
+double since(Clock::time_point t0) {
+  return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+double pct(std::vector<double> v, double q) {
+  if (v.empty()) return NAN;
+  std::sort(v.begin(), v.end());
+  return v[std::min(v.size() - 1, static_cast<size_t>(q * (v.size() - 1) + 0.5))];
+}
+
+long status_kib(const char* key) {
+  std::ifstream f("/proc/self/status");
+  std::string line;
+  while (std::getline(f, line))
+    if (line.rfind(key, 0) == 0) return std::atol(line.c_str() + std::strlen(key));
+  return -1;
+}
+
+struct Config {
+  BlendMode mode;
+  bool compensate;
+  std::string name() const {
+    return std::string(blend_mode_name(mode)) + (compensate ? "+comp" : "");
+  }
+};
+
+struct Score {
+  double mae = 0, seam = 0, away = 0, coverage = 0, blend_s = 0;
+  int seam_cells = 0;
+};
+
+// Mean absolute error per channel (mean of the three) over covered cells
+// with a true colour, split by the seam band.
+Score score(const Scan& scan, const cv::Mat& truth, const TextureResult& r) {
+  const cv::Mat_<uint8_t> band = seam_band(r, 3);
+  double all = 0, seam = 0, away = 0;
+  long n = 0, ns = 0, na = 0, valid = 0;
+  for (int y = 0; y < scan.rows; ++y)
+    for (int x = 0; x < scan.cols; ++x) {
+      if (!scan.valid(y, x)) continue;
+      ++valid;
+      if (!r.covered(y, x)) continue;
+      const cv::Vec3b a = r.texture(y, x), b = truth.at<cv::Vec3b>(y, x);
+      const double e =
+          (std::abs(a[0] - b[0]) + std::abs(a[1] - b[1]) + std::abs(a[2] - b[2])) / 3.0;
+      all += e;
+      ++n;
+      if (band(y, x)) {
+        seam += e;
+        ++ns;
+      } else {
+        away += e;
+        ++na;
+      }
+    }
+  Score s;
+  s.mae = n ? all / n : NAN;
+  s.seam = ns ? seam / ns : NAN;
+  s.away = na ? away / na : NAN;
+  s.seam_cells = static_cast<int>(ns);
+  s.coverage = valid ? double(n) / valid : 0;
+  s.blend_s = r.times.compensation_s + r.times.blending_s;
+  return s;
+}
+
+// Seen cells that the true camera cannot see (something more than 15 cm
+// nearer on the ray): colour taken from an occluder.
+int occlusion_violations(const sim::Scene& scene, const Scan& scan, const TextureBuilder& b,
+                         const std::vector<OpenCvCamera>& truth_of_layer) {
+  int bad = 0;
+  const auto& layers = b.layers();
+  for (size_t i = 0; i < layers.size(); ++i) {
+    const PhotoLayer& l = layers[i];
+    const Eigen::Vector3f centre = truth_of_layer[i].centre_laser().cast<float>();
+    for (int y = 0; y < l.box.height; ++y)
+      for (int x = 0; x < l.box.width; ++x) {
+        if (!l.seen(y, x)) continue;
+        const cv::Vec3f v = scan.xyz_m(l.box.y + y, l.box.x + x);
+        const Eigen::Vector3f X(v[0], v[1], v[2]);
+        const float d = (X - centre).norm();
+        const auto hit = scene.intersect(centre, (X - centre) / d);
+        if (hit && hit->t < d - 0.15f) {
+          ++bad;
+          if (std::getenv("TEXTURE_BENCH_DEBUG"))
+            std::fprintf(stderr, "violation layer %zu cell %d,%d range %.2f hidden by %.2f m\n", i,
+                         l.box.y + y, l.box.x + x, scan.range_m(l.box.y + y, l.box.x + x),
+                         d - hit->t);
+        }
+      }
+  }
+  return bad;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  int stations = 4, photos = 12;
+  std::string cameras_arg = "truth,registered", json_path = "bench-texture.json";
+  for (int i = 1; i + 1 < argc; i += 2) {
+    if (!std::strcmp(argv[i], "--stations"))
+      stations = std::max(1, std::atoi(argv[i + 1]));
+    else if (!std::strcmp(argv[i], "--photos"))
+      photos = std::max(1, std::atoi(argv[i + 1]));
+    else if (!std::strcmp(argv[i], "--cameras"))
+      cameras_arg = argv[i + 1];
+    else if (!std::strcmp(argv[i], "--json"))
+      json_path = argv[i + 1];
+  }
+  std::vector<std::string> sources;
+  {
+    std::stringstream ss(cameras_arg);
+    for (std::string m; std::getline(ss, m, ',');) sources.push_back(m);
+  }
+  std::vector<Config> configs;
+  for (BlendMode m :
+       {BlendMode::kAverage, BlendMode::kRectangular, BlendMode::kWeighted, BlendMode::kMultiband})
+    for (bool comp : {false, true}) configs.push_back({m, comp});
+
+  std::map<std::string, std::vector<Score>> scores;  // "source/config"
+  std::map<std::string, std::vector<double>> zbuf_s, reproj_s;
+  std::map<std::string, int> violations, layers_used, photos_total;
+  nlohmann::json per_station = nlohmann::json::array();
+  nlohmann::json memory = nlohmann::json::array();
+  for (int k = 0; k < stations; ++k) {
+    sim::StationOptions so;
+    so.seed = 2000 + k;
+    so.photos = photos;
+    so.scene = k % 4 >= 2 ? sim::SceneKind::kFarmhouse : sim::SceneKind::kLaboratory;
+    so.mount = k % 2 == 1 ? sim::MountKind::kPortrait : sim::MountKind::kLandscape;
+    const sim::Station st = sim::simulate_station(so);
+    const sim::Scene scene = sim::make_world(so.scene, so.seed);
+    for (const std::string& src : sources) {
+      TextureOptions opt;
+      TextureBuilder builder(st.scan, opt);
+      std::vector<OpenCvCamera> truth_of_layer;
+      for (int p = 0; p < photos; ++p) {
+        const sim::Shot& shot = st.shots[p];
+        OpenCvCamera cam = shot.truth;
+        if (src == "registered") {
+          Photo ph;
+          ph.bgr = shot.image;
+          ph.pan_deg = shot.pan_deg;
+          RegisterInputs in;
+          in.rig = st.nominal;
+          auto rep = register_with_rig(st.scan, ph, in);
+          if (!rep || !rep->success || !rep->exported) {
+            builder.skip(std::to_string(p), "registration failed");
+            continue;
+          }
+          cam = rep->exported->camera;
+        }
+        const size_t before = builder.layers().size();
+        if (auto r = builder.add_photo(std::to_string(p), shot.image, cam); !r) {
+          std::fprintf(stderr, "%s\n", r.error().message.c_str());
+          continue;
+        }
+        if (builder.layers().size() > before) truth_of_layer.push_back(shot.truth);
+      }
+      const int viol = occlusion_violations(scene, st.scan, builder, truth_of_layer);
+      violations[src] += viol;
+      layers_used[src] += static_cast<int>(builder.layers().size());
+      photos_total[src] += photos;
+      nlohmann::json js = {{"station", so.seed},
+                           {"cameras", src},
+                           {"photos_used", builder.layers().size()},
+                           {"occlusion_violations", viol}};
+      for (const Config& c : configs) {
+        TextureOptions o = opt;
+        o.blend = c.mode;
+        o.compensate_exposure = o.compensate_vignetting = c.compensate;
+        const TextureResult r =
+            compose_texture(builder.grid(), builder.layers(), builder.reports(), o);
+        const Score s = score(st.scan, st.truth_texture, r);
+        scores[src + "/" + c.name()].push_back(s);
+        js[c.name()] = {{"mae", s.mae},
+                        {"seam_mae", s.seam},
+                        {"away_mae", s.away},
+                        {"coverage", s.coverage},
+                        {"blend_s", s.blend_s}};
+        std::fprintf(
+            stderr, "station %d %-10s %-17s mae %5.2f seam %5.2f away %5.2f cover %.2f %.3f s\n",
+            so.seed, src.c_str(), c.name().c_str(), s.mae, s.seam, s.away, s.coverage, s.blend_s);
+      }
+      per_station.push_back(js);
+      if (src == "truth") {
+        // Re-projection cost per photo, from the builder's totals.
+        const TextureResult all = compose_texture(builder.grid(), {}, {}, opt, builder.times());
+        zbuf_s[src].push_back(all.times.zbuffer_s / photos);
+        reproj_s[src].push_back(all.times.reprojection_s / photos);
+      }
+      if (k == 0 && src == "truth") {
+        // Peak memory of the whole texturing (grid, Z-buffers, layers,
+        // blending) per mode, each in a child process: the peak resident
+        // size there minus what the child started with.
+        for (const Config& c : configs) {
+          if (!c.compensate) continue;
+          int fd[2];
+          if (pipe(fd) != 0) break;
+          const pid_t pid = fork();
+          if (pid == 0) {
+            close(fd[0]);
+            const long start = status_kib("VmRSS:");
+            TextureOptions o = opt;
+            o.blend = c.mode;
+            const auto t0 = Clock::now();
+            TextureBuilder b(st.scan, o);
+            for (int p = 0; p < photos; ++p)
+              (void)b.add_photo(std::to_string(p), st.shots[p].image, st.shots[p].truth);
+            const TextureResult r = b.finish();
+            const double total = since(t0);
+            const long peak = status_kib("VmHWM:");
+            const double msg[3] = {double(peak - start) / 1024.0, total,
+                                   r.times.compensation_s + r.times.blending_s};
+            if (write(fd[1], msg, sizeof msg) != sizeof msg) _exit(1);
+            _exit(0);
+          }
+          close(fd[1]);
+          double msg[3] = {NAN, NAN, NAN};
+          if (read(fd[0], msg, sizeof msg) != sizeof msg) msg[0] = NAN;
+          close(fd[0]);
+          int status = 0;
+          waitpid(pid, &status, 0);
+          memory.push_back({{"mode", blend_mode_name(c.mode)},
+                            {"peak_extra_mib", msg[0]},
+                            {"total_s", msg[1]},
+                            {"blend_s", msg[2]}});
+        }
+      }
+    }
+  }
+
+  std::printf(
+      "\nTexture against truth/texture.png: %d stations x %d photos (1850 x 444 scan, "
+      "1536 x 1024 photos)\n",
+      stations, photos);
+  std::printf(
+      "mean absolute error per channel (8-bit), over covered cells; seam band = 3 cells "
+      "around where a photo's area ends inside another's\n\n");
+  std::printf("%-10s %-18s %8s %9s %9s %10s %9s %9s\n", "cameras", "blending", "MAE", "seam MAE",
+              "away MAE", "seam/away", "coverage", "blend s");
+  nlohmann::json summary = nlohmann::json::object();
+  for (const std::string& src : sources)
+    for (const Config& c : configs) {
+      const auto& v = scores[src + "/" + c.name()];
+      std::vector<double> mae, seam, away, cov, t;
+      for (const Score& s : v) {
+        mae.push_back(s.mae);
+        seam.push_back(s.seam);
+        away.push_back(s.away);
+        cov.push_back(s.coverage);
+        t.push_back(s.blend_s);
+      }
+      const double m = pct(mae, 0.5), sm = pct(seam, 0.5), aw = pct(away, 0.5);
+      std::printf("%-10s %-18s %8.2f %9.2f %9.2f %10.2f %8.1f%% %9.3f\n", src.c_str(),
+                  c.name().c_str(), m, sm, aw, sm / aw, 100 * pct(cov, 0.5), pct(t, 0.5));
+      summary[src][c.name()] = {{"median_mae", m},
+                                {"median_seam_mae", sm},
+                                {"median_away_mae", aw},
+                                {"seam_over_away", sm / aw},
+                                {"median_coverage", pct(cov, 0.5)},
+                                {"median_blend_s", pct(t, 0.5)}};
+    }
+  std::printf(
+      "(medians over stations; +comp: per-photo gains and the lens's vignetting estimated "
+      "from the overlaps)\n\n");
+  for (const std::string& src : sources)
+    std::printf(
+        "%-10s photos textured %d of %d; seen cells the true camera cannot see "
+        "(occluded by > 15 cm): %d\n",
+        src.c_str(), layers_used[src], photos_total[src], violations[src]);
+  if (!zbuf_s["truth"].empty())
+    std::printf(
+        "\nPer photo (median over stations): Z-buffer %.3f s, re-projection %.3f s "
+        "(paper Table 1a: 9 s and 5 s)\n",
+        pct(zbuf_s["truth"], 0.5), pct(reproj_s["truth"], 0.5));
+  if (!memory.empty()) {
+    std::printf("\n12 photos, station %d, true cameras, compensation on:\n", 2000);
+    std::printf("%-12s %10s %14s %16s %12s\n", "blending", "blend s", "all texturing s",
+                "peak extra MiB", "paper s");
+    const char* paper[] = {"4", "5", "88", "-"};
+    int i = 0;
+    for (const auto& m : memory)
+      std::printf("%-12s %10.3f %14.2f %16.0f %12s\n", m["mode"].get<std::string>().c_str(),
+                  m["blend_s"].get<double>(), m["total_s"].get<double>(),
+                  m["peak_extra_mib"].get<double>(), paper[std::min(i++, 3)]);
+    std::printf("(paper Table 1b: blending of 12 photos on a Pentium III 850 MHz)\n");
+  }
+  summary["occlusion_violations"] = violations;
+  summary["memory"] = memory;
+  std::ofstream(json_path) << nlohmann::json{{"summary", summary}, {"stations", per_station}}.dump(
+                                  1)
+                           << "\n";
+  return 0;
+}
