@@ -6,6 +6,8 @@
 // occluded cells that took colour anyway, times and peak memory at the
 // paper's resolution next to its Table 1. Prints tables, writes JSON.
 // Usage: texture_bench [--stations N] [--photos K] [--cameras truth,registered] [--json FILE]
+#include <fcntl.h>
+#include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -13,6 +15,7 @@
 #include <chrono>
 #include <cstdio>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -20,6 +23,7 @@
 #include <string>
 #include <vector>
 
+#include "core/camera_io.hpp"
 #include "core/texture.hpp"
 #include "simulators/station.hpp"
 #include "simulators/worlds.hpp"
@@ -35,17 +39,10 @@ double since(Clock::time_point t0) {
 }
 
 double pct(std::vector<double> v, double q) {
+  std::erase_if(v, [](double x) { return std::isnan(x); });
   if (v.empty()) return NAN;
   std::sort(v.begin(), v.end());
   return v[std::min(v.size() - 1, static_cast<size_t>(q * (v.size() - 1) + 0.5))];
-}
-
-long status_kib(const char* key) {
-  std::ifstream f("/proc/self/status");
-  std::string line;
-  while (std::getline(f, line))
-    if (line.rfind(key, 0) == 0) return std::atol(line.c_str() + std::strlen(key));
-  return -1;
 }
 
 struct Config {
@@ -221,42 +218,62 @@ int main(int argc, char** argv) {
         reproj_s[src].push_back(all.times.reprojection_s / photos);
       }
       if (k == 0 && src == "truth") {
-        // Peak memory of the whole texturing (grid, Z-buffers, layers,
-        // blending) per mode, each in a child process: the peak resident
-        // size there minus what the child started with.
-        for (const Config& c : configs) {
-          if (!c.compensate) continue;
-          int fd[2];
-          if (pipe(fd) != 0) break;
+        // Peak memory and time of `scanrig texture` on this station with its
+        // true cameras, per mode: the whole command as a user runs it
+        // (reading the scan, one photo at a time, blending, all the files).
+        const std::string dir = "/tmp/scanrig_texture_bench";
+        std::filesystem::remove_all(dir);
+        if (!sim::write_station(st, dir + "/st")) break;
+        std::vector<std::string> args = {SCANRIG_BIN, "texture", dir + "/st/scan.ptx"};
+        for (int p = 0; p < photos; ++p) {
+          CameraFile f;
+          f.camera = st.shots[p].truth;
+          const std::string yml = dir + "/c" + std::to_string(p) + ".yml";
+          (void)write_camera_yml(yml, f);
+          args.push_back("--camera");
+          args.push_back(yml);
+        }
+        for (int p = 0; p < photos; ++p) {
+          char name[32];
+          std::snprintf(name, sizeof name, "/st/photos/%02d.png", p);
+          args.push_back(dir + name);
+        }
+        for (BlendMode m : {BlendMode::kAverage, BlendMode::kRectangular, BlendMode::kWeighted,
+                            BlendMode::kMultiband}) {
+          std::vector<std::string> a = args;
+          for (std::string x : {std::string("--blend"), std::string(blend_mode_name(m)),
+                                std::string("-o"), dir + "/out"})
+            a.push_back(x);
+          const auto t0 = Clock::now();
           const pid_t pid = fork();
           if (pid == 0) {
-            close(fd[0]);
-            const long start = status_kib("VmRSS:");
-            TextureOptions o = opt;
-            o.blend = c.mode;
-            const auto t0 = Clock::now();
-            TextureBuilder b(st.scan, o);
-            for (int p = 0; p < photos; ++p)
-              (void)b.add_photo(std::to_string(p), st.shots[p].image, st.shots[p].truth);
-            const TextureResult r = b.finish();
-            const double total = since(t0);
-            const long peak = status_kib("VmHWM:");
-            const double msg[3] = {double(peak - start) / 1024.0, total,
-                                   r.times.compensation_s + r.times.blending_s};
-            if (write(fd[1], msg, sizeof msg) != sizeof msg) _exit(1);
-            _exit(0);
+            std::vector<char*> argv2;
+            for (std::string& x : a) argv2.push_back(x.data());
+            argv2.push_back(nullptr);
+            const int null = open("/dev/null", O_WRONLY);
+            dup2(null, 1);
+            execv(argv2[0], argv2.data());
+            _exit(127);
           }
-          close(fd[1]);
-          double msg[3] = {NAN, NAN, NAN};
-          if (read(fd[0], msg, sizeof msg) != sizeof msg) msg[0] = NAN;
-          close(fd[0]);
           int status = 0;
-          waitpid(pid, &status, 0);
-          memory.push_back({{"mode", blend_mode_name(c.mode)},
-                            {"peak_extra_mib", msg[0]},
-                            {"total_s", msg[1]},
-                            {"blend_s", msg[2]}});
+          rusage ru{};
+          wait4(pid, &status, 0, &ru);
+          const double wall = since(t0);
+          double blend_s = NAN;
+          std::ifstream rep(dir + "/out/texture_report.json");
+          if (rep) {
+            const auto j = nlohmann::json::parse(rep, nullptr, false);
+            if (!j.is_discarded())
+              blend_s = j["times_s"]["compensation"].get<double>() +
+                        j["times_s"]["blending"].get<double>();
+          }
+          memory.push_back({{"mode", blend_mode_name(m)},
+                            {"exit", WIFEXITED(status) ? WEXITSTATUS(status) : -1},
+                            {"peak_rss_mib", ru.ru_maxrss / 1024.0},
+                            {"total_s", wall},
+                            {"blend_s", blend_s}});
         }
+        std::filesystem::remove_all(dir);
       }
     }
   }
@@ -306,15 +323,18 @@ int main(int argc, char** argv) {
         "(paper Table 1a: 9 s and 5 s)\n",
         pct(zbuf_s["truth"], 0.5), pct(reproj_s["truth"], 0.5));
   if (!memory.empty()) {
-    std::printf("\n12 photos, station %d, true cameras, compensation on:\n", 2000);
-    std::printf("%-12s %10s %14s %16s %12s\n", "blending", "blend s", "all texturing s",
-                "peak extra MiB", "paper s");
+    std::printf(
+        "\n`scanrig texture`, 12 photos of station 2000, true cameras (the whole command: "
+        "reading,\nre-projection, compensation, blending, writing the texture and the "
+        "three models):\n");
+    std::printf("%-12s %10s %20s %14s %6s %12s\n", "blending", "blend s", "scanrig texture s",
+                "peak RSS MiB", "exit", "paper s");
     const char* paper[] = {"4", "5", "88", "-"};
     int i = 0;
     for (const auto& m : memory)
-      std::printf("%-12s %10.3f %14.2f %16.0f %12s\n", m["mode"].get<std::string>().c_str(),
+      std::printf("%-12s %10.3f %20.2f %14.0f %6d %12s\n", m["mode"].get<std::string>().c_str(),
                   m["blend_s"].get<double>(), m["total_s"].get<double>(),
-                  m["peak_extra_mib"].get<double>(), paper[std::min(i++, 3)]);
+                  m["peak_rss_mib"].get<double>(), m["exit"].get<int>(), paper[std::min(i++, 3)]);
     std::printf("(paper Table 1b: blending of 12 photos on a Pentium III 850 MHz)\n");
   }
   summary["occlusion_violations"] = violations;

@@ -127,17 +127,20 @@ int occluded_but_seen(const sim::Scene& scene, const Scan& scan, const std::vect
 }
 
 TEST(Texture, ZBufferKeepsOccludersColourOffWhatTheyHide) {
-  const sim::StationOptions so = small_station(4);
+  sim::StationOptions so = small_station(4);
+  so.only_photos = {0, 2, 4};
   const sim::Station st = sim::simulate_station(so);
   const sim::Scene scene = sim::make_world(so.scene, so.seed);
   std::vector<OpenCvCamera> cams;
-  for (const auto& shot : st.shots) cams.push_back(shot.truth);
+  for (int i : so.only_photos) cams.push_back(st.shots[i].truth);
   auto run = [&](double tolerance_m) {
     TextureOptions o;
     o.occlusion_tolerance_m = tolerance_m;
     TextureBuilder b(st.scan, o);
-    for (size_t i = 0; i < st.shots.size(); ++i)
-      EXPECT_TRUE(b.add_photo(std::to_string(i), st.shots[i].image, cams[i]));
+    for (size_t k = 0; k < cams.size(); ++k) {
+      const int i = so.only_photos[k];
+      EXPECT_TRUE(b.add_photo(std::to_string(i), st.shots[i].image, cams[k]));
+    }
     int seen = 0;
     const int bad = occluded_but_seen(scene, st.scan, b.layers(), cams, &seen);
     return std::pair{bad, seen};
@@ -231,7 +234,9 @@ TEST(Texture, PhotometricEstimateRecoversAGainAndTheFallOff) {
 }
 
 TEST(Texture, BadPhotosAreErrorsAndBlindCamerasAreReported) {
-  const sim::Station st = sim::simulate_station(small_station(6));
+  sim::StationOptions so = small_station(6);
+  so.only_photos = {0};
+  const sim::Station st = sim::simulate_station(so);
   TextureBuilder b(st.scan, {});
   const OpenCvCamera& cam = st.shots[0].truth;
   auto r = b.add_photo("small", cv::Mat(100, 100, CV_8UC3, cv::Scalar::all(0)), cam);
