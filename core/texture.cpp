@@ -78,6 +78,21 @@ void fill_holes(cv::Mat_<cv::Vec3f>& img, const cv::Mat_<float>& mask) {
       if (mask(r, c) < 0.5f) img(r, c) = up(r, c);
 }
 
+// The Z-buffer's depth at a sub-pixel position: bilinear where the four
+// pixels around it hold a surface (exact on a plane, however oblique), else
+// the nearest of those that do.
+float depth_at(const cv::Mat_<float>& zb, double x, double y) {
+  const int x0 = std::clamp(static_cast<int>(std::floor(x)), 0, std::max(0, zb.cols - 2));
+  const int y0 = std::clamp(static_cast<int>(std::floor(y)), 0, std::max(0, zb.rows - 2));
+  const int x1 = std::min(x0 + 1, zb.cols - 1), y1 = std::min(y0 + 1, zb.rows - 1);
+  const float fx = static_cast<float>(std::clamp(x - x0, 0.0, 1.0));
+  const float fy = static_cast<float>(std::clamp(y - y0, 0.0, 1.0));
+  const float a = zb(y0, x0), b = zb(y0, x1), c = zb(y1, x0), d = zb(y1, x1);
+  if (std::isfinite(a) && std::isfinite(b) && std::isfinite(c) && std::isfinite(d))
+    return (a * (1 - fx) + b * fx) * (1 - fy) + (c * (1 - fx) + d * fx) * fy;
+  return std::min({a, b, c, d});
+}
+
 cv::Mat_<float> layer_weights(const PhotoLayer& l, BlendMode mode) {
   cv::Mat_<float> w(l.box.size(), 0.f);
   if (mode == BlendMode::kAverage) {
@@ -185,10 +200,14 @@ TextureGrid make_texture_grid(const Scan& scan, int zoom, const SurfaceOptions& 
   return g;
 }
 
-cv::Mat_<float> surface_zbuffer(const Scan& scan, const std::vector<std::array<int, 3>>& triangles,
-                                const OpenCvCamera& camera, int scale, int grow_px) {
-  scale = std::max(1, scale);
-  const int W = (camera.width + scale - 1) / scale, H = (camera.height + scale - 1) / scale;
+namespace {
+
+// The Z-buffer with `margin` extra pixels on every side.
+cv::Mat_<float> rasterise_depth(const Scan& scan, const std::vector<std::array<int, 3>>& triangles,
+                                const std::vector<float>& outline, int grow_px,
+                                const OpenCvCamera& camera, int scale, int margin) {
+  const int W0 = (camera.width + scale - 1) / scale, H0 = (camera.height + scale - 1) / scale;
+  const int W = W0 + 2 * margin, H = H0 + 2 * margin;
   const Projector proj{camera, 1.3 * camera.max_ideal_radius()};
   const int n = scan.rows * scan.cols;
   // Each cell's position in Z-buffer pixels and its camera depth (NaN: none).
@@ -199,8 +218,8 @@ cv::Mat_<float> surface_zbuffer(const Scan& scan, const std::vector<std::array<i
       double u, v, z;
       if (!proj(scan.xyz_m(r, c), u, v, z)) continue;
       px[r * scan.cols + c] =
-          cv::Vec3f(static_cast<float>((u + 0.5) / scale - 0.5),
-                    static_cast<float>((v + 0.5) / scale - 0.5), static_cast<float>(z));
+          cv::Vec3f(static_cast<float>((u + 0.5) / scale - 0.5 + margin),
+                    static_cast<float>((v + 0.5) / scale - 0.5 + margin), static_cast<float>(z));
     }
   });
   const int threads = worker_count(0, 64);
@@ -254,14 +273,84 @@ cv::Mat_<float> surface_zbuffer(const Scan& scan, const std::vector<std::array<i
     const int x = static_cast<int>(std::lround(p[0])), y = static_cast<int>(std::lround(p[1]));
     if (x >= 0 && y >= 0 && x < W && y < H) zb(y, x) = std::min(zb(y, x), p[2]);
   }
-  // Triangles stop at the outermost returns, half a cell short of a
-  // silhouette: widen every surface by that much so what is just behind an
-  // occluder's edge is not taken for visible.
-  if (grow_px > 0)
-    cv::erode(
-        zb, zb,
-        cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(2 * grow_px + 1, 2 * grow_px + 1)));
+  // Triangles stop at the outermost returns, up to half a cell short of an
+  // object's outline: the returns on a surface's outline are drawn as discs
+  // that reach that far, so what is just behind an occluder's edge is not
+  // taken for visible. (Widening every surface instead would make sloping
+  // ones hide themselves.)
+  const int g = std::max(0, grow_px);
+  auto disc = [&](float xf, float yf, float z) {
+    const int x0 = static_cast<int>(std::lround(xf)), y0 = static_cast<int>(std::lround(yf));
+    for (int dy = -g; dy <= g; ++dy)
+      for (int dx = -g; dx <= g; ++dx) {
+        const int x = x0 + dx, y = y0 + dy;
+        if (dx * dx + dy * dy > g * g + g || x < 0 || y < 0 || x >= W || y >= H) continue;
+        zb(y, x) = std::min(zb(y, x), z);
+      }
+  };
+  if (outline.size() == px.size())
+    for (size_t i = 0; i < px.size(); ++i) {
+      if (outline[i] <= 0 || std::isnan(px[i][2])) continue;
+      if (g > 0) disc(px[i][0], px[i][1], px[i][2]);
+      // The scanner saw nothing behind a near edge: what is there is
+      // unknown, and may be the occluder's unscanned side. The edge's beam
+      // from the near return out to the far neighbour's range bounds that
+      // shadow; drawn, it hides from a camera what lies behind it.
+      const int r = static_cast<int>(i / scan.cols), c = static_cast<int>(i % scan.cols);
+      const float near = scan.range_m(r, c), far = std::min(outline[i], 4 * near);
+      if (far <= near * 1.02f) continue;
+      const cv::Vec3f X = scan.xyz_m(r, c);
+      double u1, v1, z1;
+      if (!proj(X * (far / near), u1, v1, z1)) continue;
+      const float len = std::hypot(float((u1 + 0.5) / scale - 0.5 + margin) - px[i][0],
+                                   float((v1 + 0.5) / scale - 0.5 + margin) - px[i][1]);
+      const int steps = std::clamp(static_cast<int>(std::ceil(len / std::max(1, g))), 1, 32);
+      for (int k = 1; k <= steps; ++k) {
+        const float t = near + (far - near) * k / steps;
+        double u, v, z;
+        if (!proj(X * (t / near), u, v, z)) continue;
+        disc(float((u + 0.5) / scale - 0.5 + margin), float((v + 0.5) / scale - 0.5 + margin),
+             float(z));
+      }
+    }
   return zb;
+}
+
+}  // namespace
+
+std::vector<float> surface_outline(const Scan& scan, const SurfaceOptions& options) {
+  const SurfaceTest surface(scan, options);
+  std::vector<float> out(static_cast<size_t>(scan.rows) * scan.cols, 0.f);
+  for (int r = 0; r < scan.rows; ++r)
+    for (int c = 0; c < scan.cols; ++c) {
+      if (!scan.valid(r, c)) continue;
+      const float own = scan.range_m(r, c);
+      float mark = 0;
+      for (int dr = -1; dr <= 1; ++dr)
+        for (int dc = -1; dc <= 1; ++dc) {
+          const int rr = r + dr, cc = c + dc;
+          if (rr < 0 || cc < 0 || rr >= scan.rows || cc >= scan.cols) continue;
+          if (!scan.valid(rr, cc)) {
+            mark = std::max(mark, own);
+          } else if (!surface.joined(own, scan.range_m(rr, cc))) {
+            mark = std::max(mark, std::max(own, scan.range_m(rr, cc)));
+          }
+        }
+      out[static_cast<size_t>(r) * scan.cols + c] = mark;
+    }
+  return out;
+}
+
+cv::Mat_<float> surface_zbuffer(const Scan& scan, const std::vector<std::array<int, 3>>& triangles,
+                                const std::vector<float>& outline, const OpenCvCamera& camera,
+                                int scale, int grow_px) {
+  scale = std::max(1, scale);
+  // The buffer reaches beyond the frame: an occluder just outside the photo
+  // still hides what is just inside it.
+  const int margin = std::max(0, grow_px) + 2;
+  const cv::Mat_<float> raw =
+      rasterise_depth(scan, triangles, outline, grow_px, camera, scale, margin);
+  return raw(cv::Rect(margin, margin, raw.cols - 2 * margin, raw.rows - 2 * margin)).clone();
 }
 
 TextureBuilder::TextureBuilder(const Scan& scan, const TextureOptions& options)
@@ -270,6 +359,14 @@ TextureBuilder::TextureBuilder(const Scan& scan, const TextureOptions& options)
   options_.zoom = std::clamp(options_.zoom, 1, 16);
   grid_ = make_texture_grid(scan, options_.zoom, options_.surface);
   triangles_ = triangulate_grid(scan, options_.surface);
+  // For visibility every neighbour is joined, depth jumps included: a jump
+  // stands for the unscanned side of an occluder (a lamp's edge, a table
+  // leg's flank), which a camera beside the scanner can see.
+  SurfaceOptions all;
+  all.max_incidence_deg = 0;
+  all.noise_margin_m = 1e30;
+  occluders_ = triangulate_grid(scan, all);
+  outline_ = surface_outline(scan, options_.surface);
   times_.grid_s = since(t0);
 }
 
@@ -303,7 +400,7 @@ Result<void> TextureBuilder::add_photo(const std::string& name, const cv::Mat& b
   auto t0 = Clock::now();
   // Surfaces widened by half a cell plus a pixel of rounding.
   const int grow = static_cast<int>(std::ceil(0.5 * footprint / zscale + 1.0));
-  const cv::Mat_<float> zb = surface_zbuffer(scan_, triangles_, camera, zscale, grow);
+  const cv::Mat_<float> zb = surface_zbuffer(scan_, occluders_, outline_, camera, zscale, grow);
   times_.zbuffer_s += since(t0);
 
   t0 = Clock::now();
@@ -389,11 +486,8 @@ Result<void> TextureBuilder::add_photo(const std::string& name, const cv::Mat& b
       L.inside(y, x) = 1;
       if (valid) {
         const double z = camera.to_camera(X).z();
-        const int zx = std::clamp(static_cast<int>(std::lround((p->x() + 0.5) / zscale - 0.5)), 0,
-                                  zb.cols - 1);
-        const int zy = std::clamp(static_cast<int>(std::lround((p->y() + 0.5) / zscale - 0.5)), 0,
-                                  zb.rows - 1);
-        const float nearest = zb(zy, zx);
+        const float nearest =
+            depth_at(zb, (p->x() + 0.5) / zscale - 0.5, (p->y() + 0.5) / zscale - 0.5);
         if (std::isfinite(nearest) &&
             z > nearest * (1 + options_.occlusion_tolerance_rel) + options_.occlusion_tolerance_m) {
           ++h;

@@ -34,8 +34,8 @@ struct TextureOptions {
   SurfaceOptions surface;  // what joins neighbouring cells (zoom interpolation, Z-buffer mesh)
   // A cell is seen by the camera unless the Z-buffer holds a surface nearer
   // than the cell's own depth by more than this.
-  double occlusion_tolerance_rel = 0.02;
-  double occlusion_tolerance_m = 0.05;
+  double occlusion_tolerance_rel = 0.005;
+  double occlusion_tolerance_m = 0.03;
   bool compensate_exposure = true;    // per-photo, per-channel gain from the overlaps
   bool compensate_vignetting = true;  // one radial fall-off shared by the photos
   bool prefilter = true;  // smooth each photo to the texture cell's footprint before sampling
@@ -122,7 +122,9 @@ class TextureBuilder {
   const Scan& scan_;
   TextureOptions options_;
   TextureGrid grid_;
-  std::vector<std::array<int, 3>> triangles_;  // the surface: mesh and Z-buffer
+  std::vector<std::array<int, 3>> triangles_;  // the surface: mesh, zoom
+  std::vector<std::array<int, 3>> occluders_;  // with depth jumps: the Z-buffer
+  std::vector<float> outline_;  // cells on a surface's outline: farthest neighbour's range
   std::vector<PhotoLayer> layers_;
   std::vector<PhotoReport> reports_;
   TextureTimes times_;
@@ -134,13 +136,20 @@ TextureResult compose_texture(const TextureGrid& grid, std::vector<PhotoLayer> l
                               std::vector<PhotoReport> reports, const TextureOptions& options,
                               TextureTimes times = {});
 
-// The Z-buffer of the scan's surface seen by `camera`: per pixel of the
-// photo reduced by `scale`, the smallest camera depth (metres) of the
-// triangles covering it, +inf where none; each surface then widened by
-// `grow_px` pixels (triangles end at the outermost returns, short of the
-// true silhouette).
+// Cells on the outline of a surface (a neighbour is missing or across a
+// depth jump): the largest range among the cell and its neighbours across a
+// jump; 0 inside a surface.
+std::vector<float> surface_outline(const Scan& scan, const SurfaceOptions& options);
+
+// The Z-buffer of the scan seen by `camera`: per pixel of the photo reduced
+// by `scale`, the smallest camera depth (metres) of the triangles covering
+// it, +inf where none. Returns are splatted too, and `outline` cells as
+// discs of `grow_px` pixels (triangles end at the outermost returns, short
+// of an object's true outline), each with its beam drawn out to the far
+// side of its depth jump (the shadow the scanner could not see into).
 cv::Mat_<float> surface_zbuffer(const Scan& scan, const std::vector<std::array<int, 3>>& triangles,
-                                const OpenCvCamera& camera, int scale, int grow_px = 1);
+                                const std::vector<float>& outline, const OpenCvCamera& camera,
+                                int scale, int grow_px);
 
 Photometric estimate_photometric(const std::vector<PhotoLayer>& layers, bool exposure,
                                  bool vignetting);
