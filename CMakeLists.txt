@@ -34,6 +34,7 @@ pkg_check_modules(TOMLPP REQUIRED IMPORTED_TARGET tomlplusplus)
 # Include paths are rooted at the top so code says #include "core/ptx.hpp".
 add_subdirectory(core)
 add_subdirectory(config)
+add_subdirectory(drivers)
 add_subdirectory(simulators)
 add_subdirectory(tools)
 

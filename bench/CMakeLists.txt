@@ -8,3 +8,6 @@ add_executable(texture_bench texture_bench.cpp)
 target_link_libraries(texture_bench PRIVATE scanrig_sim scanrig_tools scanrig_core nlohmann_json::nlohmann_json scanrig_warnings)
 target_compile_definitions(texture_bench PRIVATE SCANRIG_BIN="$<TARGET_FILE:scanrig>")
 add_dependencies(texture_bench scanrig)
+
+add_executable(drivers_bench drivers_bench.cpp)
+target_link_libraries(drivers_bench PRIVATE scanrig_drivers nlohmann_json::nlohmann_json scanrig_warnings)
