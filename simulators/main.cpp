@@ -1,10 +1,28 @@
 // scanrig-sim: simulators. `station` writes a dataset with ground truth.
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
 #include <CLI/CLI.hpp>
+#include <cerrno>
 #include <chrono>
+#include <csignal>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 
+#include "core/ptx.hpp"
+#include "drivers/transport.hpp"
+#include "simulators/lms_sim.hpp"
 #include "simulators/station.hpp"
+
+namespace {
+scanrig::sim::LmsSimulator* g_running = nullptr;
+void on_signal(int) {
+  if (g_running) g_running->stop();
+}
+}  // namespace
 
 int main(int argc, char** argv) {
   using namespace scanrig;
@@ -40,7 +58,80 @@ int main(int argc, char** argv) {
                       "render and write just these photos of the plan (e.g. --only-photos 1 2)");
   station->add_option("-o,--output", out_dir, "output directory")->required();
 
+  auto* scanner = app.add_subcommand(
+      "scanner", "a simulated LMS-Z210 on a TCP port (docs/protocol/lms-z210.md)");
+  std::string tcp, station_dir;
+  uint32_t scan_seed = 1;
+  scanrig::sim::LmsSimOptions lopt;
+  scanner->add_option("--tcp", tcp, "HOST:PORT to listen on (port 0: any free port)")->required();
+  auto* st_opt = scanner->add_option("--station", station_dir, "serve this station's scan.ptx");
+  scanner->add_option("--seed", scan_seed, "or simulate a laboratory scan with this seed")
+      ->excludes(st_opt);
+  scanner->add_option("--line-rate", lopt.line_rate_hz, "lines per second (0: as fast as read)")
+      ->capture_default_str();
+  scanner->add_option("--garbage", lopt.faults.garbage_per_byte, "random bytes per byte sent")
+      ->check(CLI::Range(0.0, 0.5));
+  scanner->add_option("--corrupt-every", lopt.faults.corrupt_every, "damage every Nth record");
+  scanner->add_option("--drop-after", lopt.faults.drop_after_lines,
+                      "hang up after this many lines sent (repeatable)");
+  scanner->add_option("--stall-at", lopt.faults.stall_at_line, "go quiet before this line");
+  scanner->add_option("--stall-ms", lopt.faults.stall_ms, "for this long");
+  scanner->add_option("--low-batt-at", lopt.faults.low_batt_at_line,
+                      "send mERROR:LOW_BATT before this line");
+
   CLI11_PARSE(app, argc, argv);
+
+  if (*scanner) {
+    auto addr = parse_tcp_address(tcp);
+    if (!addr && tcp.size() > 2 && tcp.substr(tcp.size() - 2) == ":0") {
+      addr = TcpOptions{};
+      addr->host = tcp.substr(0, tcp.size() - 2);
+      addr->port = 0;
+    }
+    if (!addr) {
+      std::fprintf(stderr, "scanrig-sim scanner: --tcp %s\n", addr.error().message.c_str());
+      return 2;
+    }
+    Scan scan;
+    if (!station_dir.empty()) {
+      auto scans = read_ptx(station_dir + "/scan.ptx");
+      if (!scans) {
+        std::fprintf(stderr, "scanrig-sim scanner: %s\n", scans.error().message.c_str());
+        return 2;
+      }
+      scan = std::move(scans->front());
+    } else {
+      sim::StationOptions so;
+      so.seed = scan_seed;
+      so.render_photos = false;
+      scan = sim::simulate_station(so).scan;
+    }
+    UniqueFd fd(::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0));
+    const int one = 1;
+    ::setsockopt(fd.get(), SOL_SOCKET, SO_REUSEADDR, &one, sizeof one);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_port = htons(addr->port);
+    if (::inet_pton(AF_INET, addr->host.c_str(), &a.sin_addr) != 1 ||
+        ::bind(fd.get(), reinterpret_cast<sockaddr*>(&a), sizeof a) != 0 ||
+        ::listen(fd.get(), 4) != 0) {
+      std::fprintf(stderr, "scanrig-sim scanner: cannot listen on %s: %s\n", tcp.c_str(),
+                   std::strerror(errno));
+      return 2;
+    }
+    socklen_t len = sizeof a;
+    ::getsockname(fd.get(), reinterpret_cast<sockaddr*>(&a), &len);
+    sim::LmsSimulator simulator(scan, lopt);
+    g_running = &simulator;
+    std::signal(SIGINT, on_signal);
+    std::signal(SIGTERM, on_signal);
+    std::printf("LMS-Z210 simulator: %d lines x %d points on tcp %s:%u\n", scan.cols, scan.rows,
+                addr->host.c_str(), ntohs(a.sin_port));
+    std::fflush(stdout);
+    simulator.serve(fd.get());
+    std::printf("stopped after %d lines sent\n", simulator.lines_sent());
+    return 0;
+  }
 
   if (*station) {
     opt.scene = scene == "farmhouse" ? sim::SceneKind::kFarmhouse : sim::SceneKind::kLaboratory;

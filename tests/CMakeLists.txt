@@ -22,8 +22,8 @@ scanrig_test(texture_tests LABEL unit
   SOURCES core/test_texture.cpp
   LIBS scanrig_core scanrig_sim TinyGLTF::TinyGLTF)
 scanrig_test(driver_tests LABEL drivers
-  SOURCES drivers/test_lms_codec.cpp drivers/test_tcp_transport.cpp
-  LIBS scanrig_drivers)
+  SOURCES drivers/test_lms_codec.cpp drivers/test_tcp_transport.cpp drivers/test_lms_scanner.cpp
+  LIBS scanrig_drivers scanrig_sim)
 scanrig_test(config_tests LABEL unit
   SOURCES config/test_rig_config.cpp
   LIBS scanrig_config)

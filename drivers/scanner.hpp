@@ -1,0 +1,67 @@
+// What the daemon needs from a laser scanner, whatever the model: configure
+// a frame scan, start and stop it, and take its lines in order.
+#pragma once
+
+#include <chrono>
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/error.hpp"
+#include "drivers/transport.hpp"
+
+namespace scanrig {
+
+struct FrameConfig {
+  int points = 444;  // per line (paper: 444)
+  int lines = 1850;  // per frame (paper: 1850)
+  double elevation_min_deg = -40, elevation_max_deg = 40;
+  double azimuth_start_deg = 0, azimuth_span_deg = 333;
+};
+
+struct ScanLine {
+  uint32_t line = 0;             // number in the frame
+  double frame_angle_deg = 0;    // head angle, clockwise from +x seen from above
+  double timer_s = 0;            // instrument time at the first point
+  std::vector<float> range_m;    // 0: no return
+  std::vector<float> amplitude;  // 0..1
+  std::vector<float> line_angle_deg;
+  std::chrono::steady_clock::time_point received;
+};
+
+struct ScannerStats {
+  uint64_t lines = 0;       // delivered, once each, in order
+  uint64_t duplicates = 0;  // received again after a resend, dropped
+  uint64_t gaps = 0;        // a line missing in the stream: asked for again
+  uint64_t reconnects = 0;
+  uint64_t corrupted_records = 0, skipped_bytes = 0;  // from the decoder
+  uint64_t instrument_errors = 0;                     // mERROR:... messages
+  std::string last_message;                           // the instrument's latest m-message
+};
+
+class Scanner {
+ public:
+  virtual ~Scanner() = default;
+  virtual Result<void> configure(const FrameConfig& frame) = 0;
+  virtual Result<void> start() = 0;
+  virtual Result<void> stop() = 0;
+  // The next line in order, or nullopt when none came within the timeout.
+  // Link failures are handled inside (reconnect with backoff, resume from
+  // the first missing line); an error means the scanner is gone for good.
+  virtual Result<std::optional<ScanLine>> next_line(std::chrono::milliseconds timeout) = 0;
+  virtual bool finished() const = 0;
+  virtual const ScannerStats& stats() const = 0;
+};
+
+struct LmsOptions {
+  std::chrono::milliseconds reply_timeout{1000};
+  std::chrono::milliseconds backoff_first{50}, backoff_max{2000};
+  std::chrono::milliseconds give_up_after{30000};  // of failed reconnects in a row
+  std::chrono::milliseconds line_timeout{2000};    // silence before missing lines are asked for
+};
+
+std::unique_ptr<Scanner> make_lms_z210(std::unique_ptr<Transport> link, const LmsOptions& options);
+
+}  // namespace scanrig

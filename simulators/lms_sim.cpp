@@ -1,0 +1,180 @@
+#include "simulators/lms_sim.hpp"
+
+#include <poll.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <random>
+#include <string>
+#include <thread>
+
+#include "drivers/lms_z210/codec.hpp"
+
+namespace scanrig::sim {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+bool send_all(int fd, const uint8_t* p, size_t n) {
+  while (n > 0) {
+    const ssize_t k = ::send(fd, p, n, MSG_NOSIGNAL);
+    if (k <= 0) return false;
+    p += k;
+    n -= static_cast<size_t>(k);
+  }
+  return true;
+}
+
+int32_t to_ugon4(double rad) { return static_cast<int32_t>(std::lround(rad * 200.0 / M_PI * 1e4)); }
+
+}  // namespace
+
+LmsSimulator::LmsSimulator(const Scan& scan, const LmsSimOptions& options)
+    : scan_(scan), o_(options) {}
+
+void LmsSimulator::serve(int listen_fd) {
+  while (!stop_) {
+    pollfd p{listen_fd, POLLIN, 0};
+    if (::poll(&p, 1, 50) <= 0) continue;
+    const int fd = ::accept(listen_fd, nullptr, nullptr);
+    if (fd < 0) continue;
+    session(fd);
+    ::close(fd);
+  }
+}
+
+bool LmsSimulator::session(int fd) {
+  std::mt19937 g(o_.faults.seed + static_cast<uint32_t>(lines_sent_));
+  std::uniform_real_distribution<double> U(0, 1);
+  std::string pending;
+  uint8_t mask = lms::kRange | lms::kAmplitude;
+  int lines = scan_.cols, next = 0;
+  bool scanning = false;
+  const auto period = o_.line_rate_hz > 0 ? std::chrono::duration<double>(1.0 / o_.line_rate_hz)
+                                          : std::chrono::duration<double>(0);
+  auto due = Clock::now();
+  auto send_text = [&](const std::string& s) {
+    return send_all(fd, reinterpret_cast<const uint8_t*>(s.data()), s.size());
+  };
+  while (!stop_) {
+    int wait_ms = 50;
+    if (scanning) {
+      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(due - Clock::now());
+      wait_ms = static_cast<int>(std::max<int64_t>(0, left.count()));
+    }
+    pollfd p{fd, POLLIN, 0};
+    const int r = ::poll(&p, 1, wait_ms);
+    if (r > 0) {
+      char buf[512];
+      const ssize_t n = ::recv(fd, buf, sizeof buf, 0);
+      if (n <= 0) return true;  // the host hung up
+      pending.append(buf, static_cast<size_t>(n));
+      for (size_t cr; (cr = pending.find('\r')) != std::string::npos;) {
+        std::string line = pending.substr(0, cr);
+        pending.erase(0, cr + 1);
+        if (!pending.empty() && pending[0] == '\n') pending.erase(0, 1);
+        const auto cmd = lms::parse_command(line);
+        const std::string name = cmd ? cmd->name : (line.size() >= 2 ? line.substr(0, 2) : "??");
+        auto arg = [&](size_t i, int64_t def) {
+          return cmd && i < cmd->args.size() ? cmd->args[i] : def;
+        };
+        lms::Reply rep{name, ""};
+        if (!cmd) {
+          rep.value = "ERR:SYNTAX";
+        } else if (name == "ID") {
+          rep.value = "LMS-Z210,SIM1,SN0001";
+        } else if (name == "LS") {
+          if (arg(2, -1) != scan_.rows) rep.value = "ERR:RANGE";
+        } else if (name == "FS") {
+          const int64_t want = arg(2, -1);
+          if (want < 1 || want > scan_.cols)
+            rep.value = "ERR:RANGE";
+          else
+            lines = static_cast<int>(want);
+        } else if (name == "DM") {
+          const int64_t m = arg(0, -1);
+          if (m < 0 || m > 15)
+            rep.value = "ERR:RANGE";
+          else
+            mask = static_cast<uint8_t>(m | lms::kRange);
+        } else if (name == "ST") {
+          const int64_t first = arg(0, 0);
+          if (first < 0 || first > lines) {
+            rep.value = "ERR:RANGE";
+          } else {
+            next = static_cast<int>(first);
+            scanning = next < lines;
+            due = Clock::now();
+          }
+        } else if (name == "SP") {
+          scanning = false;
+        } else if (name == "SS") {
+          rep.value =
+              std::string(scanning ? "SCANNING" : "IDLE") + "," + std::to_string(next) + ",0";
+        } else if (name == "PA") {
+          if (!cmd->args.size()) rep.value = "ERR:SYNTAX";
+        } else {
+          rep.value = "ERR:UNKNOWN";
+        }
+        if (!send_text(lms::encode_reply(rep))) return true;
+      }
+      if (pending.size() > 64) pending.clear();  // no command is that long
+      continue;
+    }
+    if (!scanning || Clock::now() < due) continue;
+
+    // The next line of the frame.
+    if (next == o_.faults.low_batt_at_line && !send_text(lms::encode_message({"ERROR:LOW_BATT"})))
+      return true;
+    if (next == o_.faults.stall_at_line && o_.faults.stall_ms > 0)
+      std::this_thread::sleep_for(std::chrono::milliseconds(o_.faults.stall_ms));
+    lms::LineRecord rec;
+    rec.line = static_cast<uint32_t>(next);
+    rec.mask = mask;
+    const int c = next;
+    rec.frame_angle_ugon4 = to_ugon4(-scan_.azimuth_rad(scan_.rows / 2, c));
+    rec.timer_10us = static_cast<uint32_t>(next * 4000);
+    for (int row = 0; row < scan_.rows; ++row) {
+      rec.range_mm.push_back(scan_.valid(row, c)
+                                 ? static_cast<uint32_t>(std::lround(scan_.range_m(row, c) * 1000))
+                                 : 0);
+      if (mask & lms::kAmplitude)
+        rec.amplitude.push_back(
+            static_cast<uint16_t>(std::lround(scan_.reflectance(row, c) * 65535)));
+      if (mask & lms::kLineAngle)
+        rec.line_angle_ugon4.push_back(to_ugon4(scan_.elevation_rad(row, c)));
+      if (mask & lms::kQuality) rec.quality.push_back(scan_.valid(row, c) ? 200 : 0);
+    }
+    auto bytes = lms::encode_line(rec);
+    if (!bytes) return true;
+    ++records_;
+    if (o_.faults.corrupt_every > 0 && records_ % o_.faults.corrupt_every == 0)
+      (*bytes)[bytes->size() / 2] ^= 0x5A;
+    std::vector<uint8_t> out;
+    out.reserve(bytes->size() + 16);
+    for (uint8_t b : *bytes) {
+      if (o_.faults.garbage_per_byte > 0 && U(g) < o_.faults.garbage_per_byte)
+        out.push_back(static_cast<uint8_t>(g()));
+      out.push_back(b);
+    }
+    if (!send_all(fd, out.data(), out.size())) return true;
+    ++lines_sent_;
+    ++next;
+    due += std::chrono::duration_cast<Clock::duration>(period);
+    if (next_drop_ < o_.faults.drop_after_lines.size() &&
+        lines_sent_ >= o_.faults.drop_after_lines[next_drop_]) {
+      ++next_drop_;
+      return false;  // the cable is pulled
+    }
+    if (next == lines) {
+      scanning = false;
+      if (!send_text(lms::encode_message({"INFO:SCAN_END," + std::to_string(lines)}))) return true;
+    }
+  }
+  return true;
+}
+
+}  // namespace scanrig::sim

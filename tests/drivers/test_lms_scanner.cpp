@@ -1,0 +1,127 @@
+// The LMS-Z210 driver against the scanner simulator over a real loopback TCP
+// socket: with garbage on the line, damaged records, two pulled cables and a
+// low-battery message, every line of the frame arrives once, in order, with
+// its data, and the faults are counted.
+#include <arpa/inet.h>
+#include <gtest/gtest.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+
+#include <thread>
+
+#include "drivers/scanner.hpp"
+#include "simulators/lms_sim.hpp"
+
+namespace scanrig {
+namespace {
+
+using namespace std::chrono_literals;
+
+Scan test_scan(int rows, int cols) {
+  Scan s = Scan::allocate(rows, cols);
+  for (int r = 0; r < rows; ++r)
+    for (int c = 0; c < cols; ++c) {
+      s.azimuth_rad(r, c) = static_cast<float>(-0.01 * c);
+      s.elevation_rad(r, c) = static_cast<float>(0.6 - 0.02 * r);
+      if ((r * 7 + c) % 13 == 0) continue;  // no return
+      s.valid(r, c) = 1;
+      s.range_m(r, c) = static_cast<float>(2 + 0.001 * (r * cols + c));
+      s.reflectance(r, c) = static_cast<float>((r + c) % 100) / 100.f;
+    }
+  return s;
+}
+
+struct Loopback {
+  UniqueFd fd;
+  uint16_t port = 0;
+  Loopback() {
+    fd.reset(::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0));
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    EXPECT_EQ(::bind(fd.get(), reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
+    EXPECT_EQ(::listen(fd.get(), 4), 0);
+    socklen_t len = sizeof a;
+    ::getsockname(fd.get(), reinterpret_cast<sockaddr*>(&a), &len);
+    port = ntohs(a.sin_port);
+  }
+};
+
+TEST(LmsZ210Tcp, EveryLineOnceInOrderThroughGarbageDamageAndTwoDisconnects) {
+  const Scan scan = test_scan(60, 400);
+  sim::LmsSimOptions so;
+  so.faults.garbage_per_byte = 2e-4;  // about one record in eight damaged
+  so.faults.corrupt_every = 37;
+  so.faults.drop_after_lines = {120, 260};
+  so.faults.low_batt_at_line = 150;
+  sim::LmsSimulator simulator(scan, so);
+  Loopback l;
+  std::jthread server([&] { simulator.serve(l.fd.get()); });
+
+  TcpOptions to;
+  to.port = l.port;
+  LmsOptions lo;
+  lo.line_timeout = 500ms;
+  auto scanner = make_lms_z210(make_tcp_transport(to), lo);
+  FrameConfig f;
+  f.points = scan.rows;
+  f.lines = scan.cols;
+  ASSERT_TRUE(scanner->configure(f));
+  ASSERT_TRUE(scanner->start());
+  std::vector<ScanLine> got;
+  const auto give_up = std::chrono::steady_clock::now() + 60s;
+  while (!scanner->finished() && std::chrono::steady_clock::now() < give_up) {
+    auto line = scanner->next_line(200ms);
+    ASSERT_TRUE(line) << line.error().message;
+    if (*line) got.push_back(std::move(**line));
+  }
+  simulator.stop();
+  ASSERT_EQ(static_cast<int>(got.size()), scan.cols);
+  for (int c = 0; c < scan.cols; ++c) {
+    ASSERT_EQ(got[c].line, uint32_t(c));
+    ASSERT_EQ(static_cast<int>(got[c].range_m.size()), scan.rows);
+    for (int r = 0; r < scan.rows; r += 7)
+      EXPECT_NEAR(got[c].range_m[r], scan.valid(r, c) ? scan.range_m(r, c) : 0.f, 6e-4f);
+    EXPECT_NEAR(got[c].frame_angle_deg, 0.01 * c * 180 / M_PI, 1e-3);
+  }
+  const ScannerStats& s = scanner->stats();
+  EXPECT_EQ(s.lines, uint64_t(scan.cols));
+  EXPECT_GE(s.reconnects, 2u);
+  EXPECT_GT(s.corrupted_records, 0u);
+  EXPECT_GT(s.gaps, 0u);
+  EXPECT_GE(s.instrument_errors, 1u);
+  std::printf(
+      "lines %llu, duplicates dropped %llu, gaps asked again %llu, reconnects %llu, "
+      "corrupted %llu, garbage bytes %llu\n",
+      (unsigned long long)s.lines, (unsigned long long)s.duplicates, (unsigned long long)s.gaps,
+      (unsigned long long)s.reconnects, (unsigned long long)s.corrupted_records,
+      (unsigned long long)s.skipped_bytes);
+}
+
+TEST(LmsZ210Tcp, RefusedCommandsAndAGoneScannerAreErrors) {
+  const Scan scan = test_scan(20, 50);
+  sim::LmsSimulator simulator(scan, {});
+  Loopback l;
+  std::jthread server([&] { simulator.serve(l.fd.get()); });
+  TcpOptions to;
+  to.port = l.port;
+  LmsOptions lo;
+  lo.give_up_after = 300ms;
+  auto scanner = make_lms_z210(make_tcp_transport(to), lo);
+  FrameConfig f;
+  f.points = 21;  // not what the instrument's line holds
+  f.lines = 50;
+  auto r = scanner->configure(f);
+  ASSERT_FALSE(r);
+  EXPECT_NE(r.error().message.find("LS refused: ERR:RANGE"), std::string::npos)
+      << r.error().message;
+  simulator.stop();
+  server.join();
+  l.fd.reset();  // nothing listens any more
+  f.points = 20;
+  auto gone = scanner->configure(f);
+  EXPECT_FALSE(gone);
+}
+
+}  // namespace
+}  // namespace scanrig
