@@ -10,4 +10,4 @@ target_compile_definitions(texture_bench PRIVATE SCANRIG_BIN="$<TARGET_FILE:scan
 add_dependencies(texture_bench scanrig)
 
 add_executable(drivers_bench drivers_bench.cpp)
-target_link_libraries(drivers_bench PRIVATE scanrig_drivers nlohmann_json::nlohmann_json scanrig_warnings)
+target_link_libraries(drivers_bench PRIVATE scanrig_drivers scanrig_sim nlohmann_json::nlohmann_json scanrig_warnings)

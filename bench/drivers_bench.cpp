@@ -2,6 +2,11 @@
 // one core, clean and under garbage, against the instrument's real data
 // rate (docs/protocol/lms-z210.md: 12 000 points/s). Prints a table, writes
 // JSON. Usage: drivers_bench [--lines N] [--json FILE]
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/resource.h>
+#include <sys/socket.h>
+
 #include <chrono>
 #include <cstdio>
 #include <cstring>
@@ -9,9 +14,12 @@
 #include <nlohmann/json.hpp>
 #include <random>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "drivers/lms_z210/codec.hpp"
+#include "drivers/scanner.hpp"
+#include "simulators/lms_sim.hpp"
 
 namespace {
 
@@ -117,6 +125,88 @@ int main(int argc, char** argv) {
       "100x that.\n Garbage is injected between any two bytes: inside a record it damages "
       "the record, which is\n dropped, counted and asked for again by the driver.)\n",
       kRealPointsPerS, kRealPointsPerS / kPoints, kPoints);
-  std::ofstream(json_path) << out.dump(1) << "\n";
+
+  // End to end over loopback TCP: the simulator serving a 1850 x 444 frame as
+  // fast as it is read, with two pulled cables and garbage, the driver taking
+  // every line.
+  std::printf(
+      "\nEnd to end over loopback TCP, %d lines x %d points, simulator as fast as read, "
+      "hang-ups after 600 and 1200 lines sent:\n\n",
+      lines, kPoints);
+  std::printf("%-18s %8s %10s %10s %6s %11s %10s %9s %10s\n", "garbage per byte", "lines",
+              "in order", "lines/s", "gaps", "reconnects", "corrupted", "time s", "driver CPU");
+  scanrig::Scan scan = scanrig::Scan::allocate(kPoints, lines);
+  for (int r = 0; r < kPoints; ++r)
+    for (int c = 0; c < lines; ++c) {
+      scan.valid(r, c) = 1;
+      scan.range_m(r, c) = 3.f + 0.001f * static_cast<float>((r * 31 + c) % 5000);
+      scan.reflectance(r, c) = 0.5f;
+      scan.azimuth_rad(r, c) = -0.003f * static_cast<float>(c);
+      scan.elevation_rad(r, c) = 0.7f - 0.003f * static_cast<float>(r);
+    }
+  nlohmann::json e2e = nlohmann::json::array();
+  for (double garbage : {0.0, 1e-5, 1e-4}) {
+    scanrig::sim::LmsSimOptions so;
+    so.faults.garbage_per_byte = garbage;
+    so.faults.drop_after_lines = {600, 1200};
+    scanrig::sim::LmsSimulator simulator(scan, so);
+    scanrig::UniqueFd lfd(::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0));
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    socklen_t len = sizeof a;
+    if (::bind(lfd.get(), reinterpret_cast<sockaddr*>(&a), sizeof a) != 0 ||
+        ::listen(lfd.get(), 4) != 0 ||
+        ::getsockname(lfd.get(), reinterpret_cast<sockaddr*>(&a), &len) != 0)
+      return 1;
+    std::jthread server([&] { simulator.serve(lfd.get()); });
+    scanrig::TcpOptions to;
+    to.port = ntohs(a.sin_port);
+    auto scanner = scanrig::make_lms_z210(scanrig::make_tcp_transport(to), {});
+    scanrig::FrameConfig f;
+    f.points = kPoints;
+    f.lines = lines;
+    rusage r0{}, r1{};
+    getrusage(RUSAGE_THREAD, &r0);
+    const auto t0 = Clock::now();
+    int got = 0;
+    bool in_order = true;
+    if (scanner->configure(f) && scanner->start())
+      while (!scanner->finished() && since(t0) < 120) {
+        auto l = scanner->next_line(std::chrono::milliseconds(200));
+        if (!l) break;
+        if (*l) in_order = in_order && (*l)->line == uint32_t(got++);
+      }
+    const double s = since(t0);
+    getrusage(RUSAGE_THREAD, &r1);
+    simulator.stop();
+    const double cpu = (r1.ru_utime.tv_sec - r0.ru_utime.tv_sec) +
+                       (r1.ru_utime.tv_usec - r0.ru_utime.tv_usec) * 1e-6 +
+                       (r1.ru_stime.tv_sec - r0.ru_stime.tv_sec) +
+                       (r1.ru_stime.tv_usec - r0.ru_stime.tv_usec) * 1e-6;
+    const auto& st = scanner->stats();
+    // CPU per line at the instrument's real line rate, as a share of a core.
+    const double real_share = cpu / std::max(1, got) * (kRealPointsPerS / kPoints);
+    char gtxt[32];
+    std::snprintf(gtxt, sizeof gtxt, "%.0e", garbage);
+    std::printf("%-18s %8d %10s %10.0f %6llu %11llu %10llu %9.2f %9.2f%%\n",
+                garbage > 0 ? gtxt : "0", got, in_order ? "yes" : "NO", got / s,
+                (unsigned long long)st.gaps, (unsigned long long)st.reconnects,
+                (unsigned long long)st.corrupted_records, s, 100 * real_share);
+    e2e.push_back({{"garbage_per_byte", garbage},
+                   {"lines", got},
+                   {"in_order", in_order},
+                   {"lines_per_s", got / s},
+                   {"gaps", st.gaps},
+                   {"reconnects", st.reconnects},
+                   {"corrupted", st.corrupted_records},
+                   {"seconds", s},
+                   {"driver_cpu_share_at_real_rate", real_share}});
+  }
+  std::printf(
+      "\n(driver CPU: the driver thread's CPU time per line times the instrument's real "
+      "line rate, as a share of one core)\n");
+  std::ofstream(json_path) << nlohmann::json{{"codec", out}, {"tcp_end_to_end", e2e}}.dump(1)
+                           << "\n";
   return 0;
 }
