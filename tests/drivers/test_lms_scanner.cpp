@@ -31,6 +31,12 @@ Scan test_scan(int rows, int cols) {
   return s;
 }
 
+// Stops the simulator when a test ends early, before its thread is joined.
+struct StopOnExit {
+  sim::LmsSimulator& s;
+  ~StopOnExit() { s.stop(); }
+};
+
 struct Loopback {
   UniqueFd fd;
   uint16_t port = 0;
@@ -57,6 +63,7 @@ TEST(LmsZ210Tcp, EveryLineOnceInOrderThroughGarbageDamageAndTwoDisconnects) {
   sim::LmsSimulator simulator(scan, so);
   Loopback l;
   std::jthread server([&] { simulator.serve(l.fd.get()); });
+  StopOnExit stopper{simulator};
 
   TcpOptions to;
   to.port = l.port;
@@ -103,6 +110,7 @@ TEST(LmsZ210Tcp, RefusedCommandsAndAGoneScannerAreErrors) {
   sim::LmsSimulator simulator(scan, {});
   Loopback l;
   std::jthread server([&] { simulator.serve(l.fd.get()); });
+  StopOnExit stopper{simulator};
   TcpOptions to;
   to.port = l.port;
   LmsOptions lo;

@@ -4,6 +4,7 @@
 #include <arpa/inet.h>
 #include <gtest/gtest.h>
 #include <netinet/in.h>
+#include <poll.h>
 #include <sys/socket.h>
 #include <unistd.h>
 
@@ -31,7 +32,12 @@ struct Listener {
     ::getsockname(fd.get(), reinterpret_cast<sockaddr*>(&a), &len);
     port = ntohs(a.sin_port);
   }
-  UniqueFd accept() { return UniqueFd(::accept(fd.get(), nullptr, nullptr)); }
+  // Waits at most 5 s, so a failing test cannot hang in accept.
+  UniqueFd accept() {
+    pollfd p{fd.get(), POLLIN, 0};
+    if (::poll(&p, 1, 5000) <= 0) return UniqueFd();
+    return UniqueFd(::accept(fd.get(), nullptr, nullptr));
+  }
 };
 
 std::unique_ptr<Transport> client(uint16_t port) {
@@ -45,6 +51,7 @@ TEST(TcpTransport, CarriesBytesBothWaysOverLoopback) {
   Listener l;
   std::jthread server([&] {
     UniqueFd c = l.accept();
+    if (!c) return;
     char buf[64];
     const ssize_t n = ::read(c.get(), buf, sizeof buf);
     std::string reply =
