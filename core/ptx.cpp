@@ -306,6 +306,15 @@ Result<std::vector<Scan>> read_ptx(const std::string& path, const PtxReadOptions
   return parse_ptx(text, path, options);
 }
 
+Result<Scan> read_ptx_scan(const std::string& path, int index) {
+  auto scans = read_ptx(path);
+  if (!scans) return std::unexpected(scans.error());
+  if (index < 0 || index >= static_cast<int>(scans->size()))
+    return fail(ErrorCode::kInvalidInput, path + ": has " + std::to_string(scans->size()) +
+                                              " scan(s), no index " + std::to_string(index));
+  return std::move((*scans)[index]);
+}
+
 std::string format_ptx(const std::vector<Scan>& scans, const PtxLayout& layout) {
   std::string out;
   const char* eol = layout.crlf ? "\r\n" : "\n";

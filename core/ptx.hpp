@@ -26,6 +26,9 @@ struct PtxReadOptions {
 Result<std::vector<Scan>> parse_ptx(std::string_view text, const std::string& name,
                                     const PtxReadOptions& options = {});
 Result<std::vector<Scan>> read_ptx(const std::string& path, const PtxReadOptions& options = {});
+// One scan of a file (index from 0); an error names the file and says how
+// many scans it holds when there is no such index.
+Result<Scan> read_ptx_scan(const std::string& path, int index = 0);
 
 // How a file lays out its grid. The default is ours: each file column is one
 // vertical line written bottom to top, columns in the head's clockwise order.

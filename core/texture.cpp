@@ -367,6 +367,7 @@ TextureBuilder::TextureBuilder(const Scan& scan, const TextureOptions& options)
   all.noise_margin_m = 1e30;
   occluders_ = triangulate_grid(scan, all);
   outline_ = surface_outline(scan, options_.surface);
+  beam_spacing_ = beam_spacing_rad(scan);
   times_.grid_s = since(t0);
 }
 
@@ -394,8 +395,7 @@ Result<void> TextureBuilder::add_photo(const std::string& name, const cv::Mat& b
   rep.name = name;
 
   // Texture cell footprint on the photo, and the Z-buffer's reduction.
-  const double spacing = beam_spacing_rad(scan_);
-  const double footprint = camera.K(0, 0) * spacing;  // photo pixels per scan cell
+  const double footprint = camera.K(0, 0) * beam_spacing_;  // photo pixels per scan cell
   const int zscale = std::clamp(static_cast<int>(footprint / 2), 1, 8);
   auto t0 = Clock::now();
   // Surfaces widened by half a cell plus a pixel of rounding.

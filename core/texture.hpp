@@ -125,6 +125,7 @@ class TextureBuilder {
   std::vector<std::array<int, 3>> triangles_;  // the surface: mesh, zoom
   std::vector<std::array<int, 3>> occluders_;  // with depth jumps: the Z-buffer
   std::vector<float> outline_;  // cells on a surface's outline: farthest neighbour's range
+  double beam_spacing_ = 0;     // radians between neighbouring beams
   std::vector<PhotoLayer> layers_;
   std::vector<PhotoReport> reports_;
   TextureTimes times_;

@@ -94,12 +94,12 @@ int main(int argc, char** argv) {
     }
     Scan scan;
     if (!station_dir.empty()) {
-      auto scans = read_ptx(station_dir + "/scan.ptx");
-      if (!scans) {
-        std::fprintf(stderr, "scanrig-sim scanner: %s\n", scans.error().message.c_str());
+      auto loaded = read_ptx_scan(station_dir + "/scan.ptx");
+      if (!loaded) {
+        std::fprintf(stderr, "scanrig-sim scanner: %s\n", loaded.error().message.c_str());
         return 2;
       }
-      scan = std::move(scans->front());
+      scan = std::move(*loaded);
     } else {
       sim::StationOptions so;
       so.seed = scan_seed;

@@ -201,12 +201,9 @@ int run_register(const RegisterArgs& a, std::ostream& out, std::ostream& err) {
     err << "scanrig register: " << m << "\n";
     return 2;
   };
-  auto scans = read_ptx(a.scan);
-  if (!scans) return bad(scans.error().message);
-  if (a.scan_index < 0 || a.scan_index >= static_cast<int>(scans->size()))
-    return bad(a.scan + ": has " + std::to_string(scans->size()) + " scan(s), no index " +
-               std::to_string(a.scan_index));
-  const Scan& scan = (*scans)[a.scan_index];
+  auto loaded = read_ptx_scan(a.scan, a.scan_index);
+  if (!loaded) return bad(loaded.error().message);
+  const Scan& scan = *loaded;
   auto photo = read_photo(a.photo);
   if (!photo) return bad(photo.error().message);
   std::optional<RigConfig> rig;

@@ -51,6 +51,21 @@ std::string fixed(double v, int digits) {
   return s.str();
 }
 
+// The command-line choices both commands share, checked.
+Result<TextureOptions> texture_options(const std::string& blend, int zoom, int threads) {
+  TextureOptions o;
+  const auto mode = parse_blend_mode(blend);
+  if (!mode)
+    return fail(ErrorCode::kInvalidInput,
+                "--blend '" + blend + "': expected average, rectangular, weighted or multiband");
+  if (zoom < 1 || zoom > 8)
+    return fail(ErrorCode::kInvalidInput, "--zoom " + std::to_string(zoom) + ": expected 1 to 8");
+  o.blend = *mode;
+  o.zoom = zoom;
+  o.threads = threads;
+  return o;
+}
+
 // A photo's name in reports: its file name without the extension.
 std::string photo_name(const std::string& path) { return fs::path(path).stem().string(); }
 
@@ -135,26 +150,17 @@ int run_texture(const TextureArgs& a, std::ostream& out, std::ostream& err) {
     err << "scanrig texture: " << m << "\n";
     return 2;
   };
-  TextureOptions opt;
-  const auto mode = parse_blend_mode(a.blend);
-  if (!mode)
-    return bad("--blend '" + a.blend + "': expected average, rectangular, weighted or multiband");
-  opt.blend = *mode;
-  if (a.zoom < 1 || a.zoom > 8)
-    return bad("--zoom " + std::to_string(a.zoom) + ": expected 1 to 8");
-  opt.zoom = a.zoom;
-  opt.threads = a.threads;
+  auto options = texture_options(a.blend, a.zoom, a.threads);
+  if (!options) return bad(options.error().message);
+  const TextureOptions& opt = *options;
   if (a.photos.empty()) return bad("no photo given");
   if (a.cameras.size() != a.photos.size())
     return bad(std::to_string(a.photos.size()) + " photo(s) but " +
                std::to_string(a.cameras.size()) +
                " --camera file(s): give one camera.yml per photo, in the same order");
-  auto scans = read_ptx(a.scan);
-  if (!scans) return bad(scans.error().message);
-  if (a.scan_index < 0 || a.scan_index >= static_cast<int>(scans->size()))
-    return bad(a.scan + ": has " + std::to_string(scans->size()) + " scan(s), no index " +
-               std::to_string(a.scan_index));
-  const Scan& scan = (*scans)[a.scan_index];
+  auto loaded = read_ptx_scan(a.scan, a.scan_index);
+  if (!loaded) return bad(loaded.error().message);
+  const Scan& scan = *loaded;
   // Every camera is read before any work, so a bad file stops the run early.
   std::vector<CameraFile> cams;
   for (const std::string& c : a.cameras) {
@@ -195,23 +201,17 @@ int run_process(const ProcessArgs& a, std::ostream& out, std::ostream& err) {
     err << "scanrig process: " << m << "\n";
     return 2;
   };
-  TextureOptions opt;
-  const auto mode = parse_blend_mode(a.blend);
-  if (!mode)
-    return bad("--blend '" + a.blend + "': expected average, rectangular, weighted or multiband");
-  opt.blend = *mode;
-  if (a.zoom < 1 || a.zoom > 8)
-    return bad("--zoom " + std::to_string(a.zoom) + ": expected 1 to 8");
-  opt.zoom = a.zoom;
-  opt.threads = a.threads;
+  auto options = texture_options(a.blend, a.zoom, a.threads);
+  if (!options) return bad(options.error().message);
+  const TextureOptions& opt = *options;
   const fs::path dir(a.station);
   if (!fs::is_directory(dir)) return bad(a.station + ": not a station folder");
   const auto t_start = Clock::now();
   auto rig = load_rig_config((dir / "rig.toml").string());
   if (!rig) return bad(rig.error().message);
-  auto scans = read_ptx((dir / "scan.ptx").string());
-  if (!scans) return bad(scans.error().message);
-  const Scan& scan = scans->front();
+  auto loaded = read_ptx_scan((dir / "scan.ptx").string());
+  if (!loaded) return bad(loaded.error().message);
+  const Scan& scan = *loaded;
   std::vector<std::string> photos;
   std::error_code ec;
   for (const auto& e : fs::directory_iterator(dir / "photos", ec)) {
