@@ -2,15 +2,13 @@
 // socket: with garbage on the line, damaged records, two pulled cables and a
 // low-battery message, every line of the frame arrives once, in order, with
 // its data, and the faults are counted.
-#include <arpa/inet.h>
 #include <gtest/gtest.h>
-#include <netinet/in.h>
-#include <sys/socket.h>
 
 #include <thread>
 
 #include "drivers/scanner.hpp"
 #include "simulators/lms_sim.hpp"
+#include "tests/drivers/loopback.hpp"
 
 namespace scanrig {
 namespace {
@@ -37,21 +35,7 @@ struct StopOnExit {
   ~StopOnExit() { s.stop(); }
 };
 
-struct Loopback {
-  UniqueFd fd;
-  uint16_t port = 0;
-  Loopback() {
-    fd.reset(::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0));
-    sockaddr_in a{};
-    a.sin_family = AF_INET;
-    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    EXPECT_EQ(::bind(fd.get(), reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
-    EXPECT_EQ(::listen(fd.get(), 4), 0);
-    socklen_t len = sizeof a;
-    ::getsockname(fd.get(), reinterpret_cast<sockaddr*>(&a), &len);
-    port = ntohs(a.sin_port);
-  }
-};
+using testing::Loopback;
 
 TEST(LmsZ210Tcp, EveryLineOnceInOrderThroughGarbageDamageAndTwoDisconnects) {
   const Scan scan = test_scan(60, 400);
