@@ -1,6 +1,6 @@
 // Byte transports under the scanner driver: the driver reads and writes
 // bytes with timeouts and learns when the far end has gone, whatever the
-// link. TCP here; serial (libserialport) comes next.
+// link: TCP (POSIX sockets) or a serial line (libserialport).
 #pragma once
 
 #include <chrono>
@@ -67,5 +67,32 @@ std::unique_ptr<Transport> make_tcp_transport(const TcpOptions& options);
 
 // "HOST:PORT" -> options; errors say what is wrong.
 Result<TcpOptions> parse_tcp_address(const std::string& address);
+
+enum class Parity { kNone, kOdd, kEven };
+enum class FlowControl { kNone, kXonXoff, kRtsCts, kDtrDsr };
+
+struct SerialOptions {
+  std::string device;  // /dev/ttyS0, /dev/ttyUSB0, or a symlink such as /dev/serial/by-id/...
+  int baud = 115200;
+  int data_bits = 8;  // 5-8
+  Parity parity = Parity::kNone;
+  int stop_bits = 1;  // 1 or 2
+  FlowControl flow = FlowControl::kNone;
+  // Checks the values; errors name the field.
+  Result<void> validate() const;
+  // Bytes per second the line carries: one start bit, data, parity, stop.
+  double bytes_per_second() const {
+    return baud / (1.0 + data_bits + (parity == Parity::kNone ? 0 : 1) + stop_bits);
+  }
+};
+
+Result<Parity> parse_parity(const std::string& s);     // none | odd | even
+Result<FlowControl> parse_flow(const std::string& s);  // none | xonxoff | rtscts | dtrdsr
+
+// Serial line through libserialport. The device path is resolved anew on
+// every open, so a udev symlink that moves to a re-enumerated USB adapter is
+// followed. A hang-up (POLLHUP/POLLERR on the port's handle, or EIO) is an
+// error and closes the port, so the driver reopens it with backoff.
+std::unique_ptr<Transport> make_serial_transport(const SerialOptions& options);
 
 }  // namespace scanrig

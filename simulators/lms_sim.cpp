@@ -1,11 +1,17 @@
 #include "simulators/lms_sim.hpp"
 
+#include <fcntl.h>
 #include <poll.h>
 #include <sys/socket.h>
+#include <termios.h>
 #include <unistd.h>
 
+#include <cerrno>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
 #include <random>
 #include <string>
 #include <thread>
@@ -14,16 +20,39 @@
 
 namespace scanrig::sim {
 
+int host_baud(int pty_fd);  // line_speed.cpp
+
 namespace {
 
 using Clock = std::chrono::steady_clock;
 
-bool send_all(int fd, const uint8_t* p, size_t n) {
+// Writes everything, no faster than `bytes_per_s` (0: as fast as the link
+// takes it), keeping the pace in `next_free` across calls.
+bool send_all(int fd, bool socket, const uint8_t* p, size_t n, double bytes_per_s,
+              Clock::time_point& next_free) {
+  const size_t chunk = bytes_per_s > 0 ? std::max<size_t>(1, size_t(bytes_per_s / 200)) : n;
   while (n > 0) {
-    const ssize_t k = ::send(fd, p, n, MSG_NOSIGNAL);
-    if (k <= 0) return false;
-    p += k;
-    n -= static_cast<size_t>(k);
+    size_t k = std::min(n, chunk);
+    if (bytes_per_s > 0) {
+      const auto now = Clock::now();
+      if (next_free < now) next_free = now;
+      std::this_thread::sleep_until(next_free);
+      next_free += std::chrono::duration_cast<Clock::duration>(
+          std::chrono::duration<double>(double(k) / bytes_per_s));
+    }
+    while (k > 0) {
+      const ssize_t w = socket ? ::send(fd, p, k, MSG_NOSIGNAL) : ::write(fd, p, k);
+      if (w < 0 && errno == EINTR) continue;
+      if (w < 0 && errno == EAGAIN) {
+        pollfd q{fd, POLLOUT, 0};
+        if (::poll(&q, 1, 1000) <= 0 || (q.revents & (POLLHUP | POLLERR))) return false;
+        continue;
+      }
+      if (w <= 0) return false;
+      p += w;
+      k -= static_cast<size_t>(w);
+      n -= static_cast<size_t>(w);
+    }
   }
   return true;
 }
@@ -41,12 +70,31 @@ void LmsSimulator::serve(int listen_fd) {
     if (::poll(&p, 1, 50) <= 0) continue;
     const int fd = ::accept(listen_fd, nullptr, nullptr);
     if (fd < 0) continue;
-    session(fd);
+    session(Link{fd, true});
     ::close(fd);
   }
 }
 
-bool LmsSimulator::session(int fd) {
+void LmsSimulator::serve(PtyLine& line) {
+  while (!stop_) {
+    // A pty master sees POLLHUP while no host has the slave open.
+    pollfd p{line.master(), POLLIN, 0};
+    ::poll(&p, 1, 20);
+    if (p.revents & POLLHUP) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+      continue;
+    }
+    if (!session(Link{line.master(), false})) {
+      if (auto r = line.replug(); !r) {
+        std::fprintf(stderr, "scanner simulator: %s\n", r.error().message.c_str());
+        return;
+      }
+    }
+  }
+}
+
+bool LmsSimulator::session(const Link& link) {
+  const int fd = link.fd;
   std::mt19937 g(o_.faults.seed + static_cast<uint32_t>(lines_sent_));
   std::uniform_real_distribution<double> U(0, 1);
   std::string pending;
@@ -56,8 +104,20 @@ bool LmsSimulator::session(int fd) {
   const auto period = o_.line_rate_hz > 0 ? std::chrono::duration<double>(1.0 / o_.line_rate_hz)
                                           : std::chrono::duration<double>(0);
   auto due = Clock::now();
+  // 8N1: ten bits on the line per byte.
+  const double bytes_per_s = !link.socket && o_.baud > 0 ? o_.baud / 10.0 : 0;
+  auto next_free = Clock::now();
+  auto send_bytes = [&](const uint8_t* p, size_t n) {
+    return send_all(fd, link.socket, p, n, bytes_per_s, next_free);
+  };
   auto send_text = [&](const std::string& s) {
-    return send_all(fd, reinterpret_cast<const uint8_t*>(s.data()), s.size());
+    return send_bytes(reinterpret_cast<const uint8_t*>(s.data()), s.size());
+  };
+  // A host at another baud rate than the instrument's is heard as noise.
+  auto host_at_wrong_baud = [&] {
+    if (link.socket || o_.baud <= 0) return false;
+    const int host = host_baud(fd);
+    return host > 0 && host != o_.baud;
   };
   while (!stop_) {
     int wait_ms = 50;
@@ -68,9 +128,12 @@ bool LmsSimulator::session(int fd) {
     pollfd p{fd, POLLIN, 0};
     const int r = ::poll(&p, 1, wait_ms);
     if (r > 0) {
+      if (p.revents & (POLLHUP | POLLERR)) return true;  // the host hung up
       char buf[512];
-      const ssize_t n = ::recv(fd, buf, sizeof buf, 0);
+      const ssize_t n = link.socket ? ::recv(fd, buf, sizeof buf, 0) : ::read(fd, buf, sizeof buf);
+      if (n < 0 && (errno == EINTR || errno == EAGAIN)) continue;
       if (n <= 0) return true;  // the host hung up
+      if (host_at_wrong_baud()) continue;
       pending.append(buf, static_cast<size_t>(n));
       for (size_t cr; (cr = pending.find('\r')) != std::string::npos;) {
         std::string line = pending.substr(0, cr);
@@ -160,7 +223,7 @@ bool LmsSimulator::session(int fd) {
         out.push_back(static_cast<uint8_t>(g()));
       out.push_back(b);
     }
-    if (!send_all(fd, out.data(), out.size())) return true;
+    if (!send_bytes(out.data(), out.size())) return true;
     ++lines_sent_;
     ++next;
     due += std::chrono::duration_cast<Clock::duration>(period);
@@ -175,6 +238,56 @@ bool LmsSimulator::session(int fd) {
     }
   }
   return true;
+}
+
+Result<PtyLine> PtyLine::create(const std::string& link_path) {
+  PtyLine l;
+  l.link_ = link_path;
+  if (auto r = l.replug(); !r) return std::unexpected(r.error());
+  return l;
+}
+
+PtyLine::PtyLine(PtyLine&& o) noexcept
+    : master_(std::exchange(o.master_, -1)),
+      link_(std::move(o.link_)),
+      slave_(std::move(o.slave_)) {}
+
+PtyLine& PtyLine::operator=(PtyLine&& o) noexcept {
+  if (this != &o) {
+    if (master_ >= 0) ::close(master_);
+    master_ = std::exchange(o.master_, -1);
+    link_ = std::move(o.link_);
+    slave_ = std::move(o.slave_);
+  }
+  return *this;
+}
+
+PtyLine::~PtyLine() {
+  if (master_ >= 0) ::close(master_);
+  if (!link_.empty()) ::unlink(link_.c_str());
+}
+
+Result<void> PtyLine::replug() {
+  if (master_ >= 0) ::close(master_);  // the host's end sees a hang-up
+  master_ = ::posix_openpt(O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
+  if (master_ < 0 || ::grantpt(master_) != 0 || ::unlockpt(master_) != 0)
+    return fail(ErrorCode::kIo,
+                std::string("cannot make a pseudo-terminal: ") + std::strerror(errno));
+  char name[128];
+  if (::ptsname_r(master_, name, sizeof name) != 0)
+    return fail(ErrorCode::kIo, std::string("ptsname: ") + std::strerror(errno));
+  slave_ = name;
+  // Raw until the host sets its own line: no echo, no line editing.
+  termios t{};
+  ::tcgetattr(master_, &t);
+  cfmakeraw(&t);
+  ::tcsetattr(master_, TCSANOW, &t);
+  // Move the link atomically, so the host never finds it missing.
+  const std::string tmp = link_ + ".new";
+  ::unlink(tmp.c_str());
+  if (::symlink(slave_.c_str(), tmp.c_str()) != 0 || ::rename(tmp.c_str(), link_.c_str()) != 0)
+    return fail(ErrorCode::kIo, link_ + ": cannot link to " + slave_ + ": " + std::strerror(errno));
+  return {};
 }
 
 }  // namespace scanrig::sim

@@ -1,10 +1,14 @@
-// A simulated LMS-Z210 speaking docs/protocol/lms-z210.md over a socket, with
-// lines from a simulated scan and faults on command: garbage bytes, damaged
-// records, dropped connections, stalls and status messages.
+// A simulated LMS-Z210 speaking docs/protocol/lms-z210.md over a TCP socket
+// or a pseudo-terminal (the serial line), with lines from a simulated scan
+// and faults on command: garbage bytes, damaged records, dropped connections
+// or pulled cables, stalls and status messages. On a serial line it sends no
+// faster than the baud rate carries, and a host at the wrong baud rate is
+// heard as noise.
 #pragma once
 
 #include <atomic>
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "core/error.hpp"
@@ -23,7 +27,29 @@ struct LmsFaults {
 
 struct LmsSimOptions {
   double line_rate_hz = 0;  // 0: as fast as the link takes them
+  int baud = 0;             // serial: the instrument's baud rate, 8N1 (0: unlimited, any rate)
   LmsFaults faults;
+};
+
+// The instrument's end of a serial line: a pty master, with a symlink at
+// `link_path` to the slave (the "device" the host opens). A pulled cable
+// closes the master and makes a new pty, moving the symlink, as a USB
+// adapter that re-enumerates under a new name.
+class PtyLine {
+ public:
+  static Result<PtyLine> create(const std::string& link_path);
+  PtyLine(PtyLine&&) noexcept;
+  PtyLine& operator=(PtyLine&&) noexcept;
+  ~PtyLine();
+  Result<void> replug();  // a new pty behind the same link
+  int master() const { return master_; }
+  const std::string& link_path() const { return link_; }
+  const std::string& slave_path() const { return slave_; }
+
+ private:
+  PtyLine() = default;
+  int master_ = -1;
+  std::string link_, slave_;
 };
 
 class LmsSimulator {
@@ -32,11 +58,17 @@ class LmsSimulator {
   // Serves connections accepted on `listen_fd` one after the other until
   // stop() (or the frame is done and the client hangs up).
   void serve(int listen_fd);
+  // Serves the host on the pty's slave, session after session, until stop().
+  void serve(PtyLine& line);
   void stop() { stop_ = true; }
   int lines_sent() const { return lines_sent_; }
 
  private:
-  bool session(int fd);  // false when the simulator dropped the line on purpose
+  struct Link {
+    int fd = -1;
+    bool socket = true;
+  };
+  bool session(const Link& link);  // false when the simulator dropped the line on purpose
   const Scan& scan_;
   LmsSimOptions o_;
   std::atomic<bool> stop_{false};

@@ -59,11 +59,21 @@ int main(int argc, char** argv) {
   station->add_option("-o,--output", out_dir, "output directory")->required();
 
   auto* scanner = app.add_subcommand(
-      "scanner", "a simulated LMS-Z210 on a TCP port (docs/protocol/lms-z210.md)");
-  std::string tcp, station_dir;
+      "scanner",
+      "a simulated LMS-Z210 on a TCP port or a pseudo-terminal (docs/protocol/lms-z210.md)");
+  std::string tcp, pty, station_dir;
   uint32_t scan_seed = 1;
   scanrig::sim::LmsSimOptions lopt;
-  scanner->add_option("--tcp", tcp, "HOST:PORT to listen on (port 0: any free port)")->required();
+  auto* tcp_opt =
+      scanner->add_option("--tcp", tcp, "HOST:PORT to listen on (port 0: any free port)");
+  scanner
+      ->add_option("--pty", pty,
+                   "serve on a pseudo-terminal, linked from this path (the host opens the link)")
+      ->excludes(tcp_opt);
+  scanner->add_option("--baud", lopt.baud, "serial: the instrument's baud rate, 8N1")
+      ->check(CLI::Range(1200, 4000000))
+      ->default_val(115200)
+      ->capture_default_str();
   auto* st_opt = scanner->add_option("--station", station_dir, "serve this station's scan.ptx");
   scanner->add_option("--seed", scan_seed, "or simulate a laboratory scan with this seed")
       ->excludes(st_opt);
@@ -82,14 +92,8 @@ int main(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
 
   if (*scanner) {
-    auto addr = parse_tcp_address(tcp);
-    if (!addr && tcp.size() > 2 && tcp.substr(tcp.size() - 2) == ":0") {
-      addr = TcpOptions{};
-      addr->host = tcp.substr(0, tcp.size() - 2);
-      addr->port = 0;
-    }
-    if (!addr) {
-      std::fprintf(stderr, "scanrig-sim scanner: --tcp %s\n", addr.error().message.c_str());
+    if (tcp.empty() == pty.empty()) {
+      std::fprintf(stderr, "scanrig-sim scanner: give --tcp HOST:PORT or --pty PATH\n");
       return 2;
     }
     Scan scan;
@@ -105,6 +109,35 @@ int main(int argc, char** argv) {
       so.seed = scan_seed;
       so.render_photos = false;
       scan = sim::simulate_station(so).scan;
+    }
+    std::signal(SIGINT, on_signal);
+    std::signal(SIGTERM, on_signal);
+    if (!pty.empty()) {
+      auto line = sim::PtyLine::create(pty);
+      if (!line) {
+        std::fprintf(stderr, "scanrig-sim scanner: --pty %s\n", line.error().message.c_str());
+        return 2;
+      }
+      sim::LmsSimulator simulator(scan, lopt);
+      g_running = &simulator;
+      std::printf("LMS-Z210 simulator: %d lines x %d points on serial %s (%s) at %d baud\n",
+                  scan.cols, scan.rows, line->link_path().c_str(), line->slave_path().c_str(),
+                  lopt.baud);
+      std::fflush(stdout);
+      simulator.serve(*line);
+      std::printf("stopped after %d lines sent\n", simulator.lines_sent());
+      return 0;
+    }
+    lopt.baud = 0;  // TCP carries what it carries
+    auto addr = parse_tcp_address(tcp);
+    if (!addr && tcp.size() > 2 && tcp.substr(tcp.size() - 2) == ":0") {
+      addr = TcpOptions{};
+      addr->host = tcp.substr(0, tcp.size() - 2);
+      addr->port = 0;
+    }
+    if (!addr) {
+      std::fprintf(stderr, "scanrig-sim scanner: --tcp %s\n", addr.error().message.c_str());
+      return 2;
     }
     UniqueFd fd(::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0));
     const int one = 1;
@@ -123,8 +156,6 @@ int main(int argc, char** argv) {
     ::getsockname(fd.get(), reinterpret_cast<sockaddr*>(&a), &len);
     sim::LmsSimulator simulator(scan, lopt);
     g_running = &simulator;
-    std::signal(SIGINT, on_signal);
-    std::signal(SIGTERM, on_signal);
     std::printf("LMS-Z210 simulator: %d lines x %d points on tcp %s:%u\n", scan.cols, scan.rows,
                 addr->host.c_str(), ntohs(a.sin_port));
     std::fflush(stdout);

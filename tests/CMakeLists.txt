@@ -2,12 +2,13 @@ include(GoogleTest)
 
 # One executable per folder, mirroring the source tree.
 function(scanrig_test name)
-  cmake_parse_arguments(T "" "LABEL" "SOURCES;LIBS" ${ARGN})
+  cmake_parse_arguments(T "" "LABEL" "SOURCES;LIBS;ENVIRONMENT" ${ARGN})
   add_executable(${name} ${T_SOURCES})
   target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest GTest::gtest_main scanrig_warnings)
   target_compile_definitions(${name} PRIVATE
     SCANRIG_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-  gtest_discover_tests(${name} PROPERTIES LABELS ${T_LABEL} DISCOVERY_TIMEOUT 60)
+  gtest_discover_tests(${name} PROPERTIES LABELS ${T_LABEL} ENVIRONMENT "${T_ENVIRONMENT}"
+                       DISCOVERY_TIMEOUT 60)
 endfunction()
 
 scanrig_test(core_tests LABEL unit
@@ -24,6 +25,17 @@ scanrig_test(texture_tests LABEL unit
 scanrig_test(driver_tests LABEL drivers
   SOURCES drivers/test_lms_codec.cpp drivers/test_tcp_transport.cpp drivers/test_lms_scanner.cpp
   LIBS scanrig_drivers scanrig_sim)
+# libserialport cannot open a pty by itself; the shim lets it (see the file).
+# It is built without sanitizers, since it is preloaded before their runtime.
+add_library(pty_shim MODULE drivers/pty_shim.cpp)
+set_target_properties(pty_shim PROPERTIES COMPILE_OPTIONS "" LINK_OPTIONS "")
+target_link_libraries(pty_shim PRIVATE ${CMAKE_DL_LIBS})
+scanrig_test(serial_tests LABEL drivers
+  SOURCES drivers/test_serial_pty.cpp
+  LIBS scanrig_drivers scanrig_sim
+  ENVIRONMENT "LD_PRELOAD=$<TARGET_FILE:pty_shim>"
+              "ASAN_OPTIONS=verify_asan_link_order=0:detect_leaks=1:abort_on_error=1")
+add_dependencies(serial_tests pty_shim)
 scanrig_test(config_tests LABEL unit
   SOURCES config/test_rig_config.cpp
   LIBS scanrig_config)

@@ -8,6 +8,7 @@
 
 #include "drivers/scanner.hpp"
 #include "simulators/lms_sim.hpp"
+#include "tests/drivers/lms_fixture.hpp"
 #include "tests/drivers/loopback.hpp"
 
 namespace scanrig {
@@ -15,27 +16,9 @@ namespace {
 
 using namespace std::chrono_literals;
 
-Scan test_scan(int rows, int cols) {
-  Scan s = Scan::allocate(rows, cols);
-  for (int r = 0; r < rows; ++r)
-    for (int c = 0; c < cols; ++c) {
-      s.azimuth_rad(r, c) = static_cast<float>(-0.01 * c);
-      s.elevation_rad(r, c) = static_cast<float>(0.6 - 0.02 * r);
-      if ((r * 7 + c) % 13 == 0) continue;  // no return
-      s.valid(r, c) = 1;
-      s.range_m(r, c) = static_cast<float>(2 + 0.001 * (r * cols + c));
-      s.reflectance(r, c) = static_cast<float>((r + c) % 100) / 100.f;
-    }
-  return s;
-}
-
-// Stops the simulator when a test ends early, before its thread is joined.
-struct StopOnExit {
-  sim::LmsSimulator& s;
-  ~StopOnExit() { s.stop(); }
-};
-
 using testing::Loopback;
+using testing::StopOnExit;
+using testing::test_scan;
 
 TEST(LmsZ210Tcp, EveryLineOnceInOrderThroughGarbageDamageAndTwoDisconnects) {
   const Scan scan = test_scan(60, 400);
@@ -87,6 +70,41 @@ TEST(LmsZ210Tcp, EveryLineOnceInOrderThroughGarbageDamageAndTwoDisconnects) {
       (unsigned long long)s.lines, (unsigned long long)s.duplicates, (unsigned long long)s.gaps,
       (unsigned long long)s.reconnects, (unsigned long long)s.corrupted_records,
       (unsigned long long)s.skipped_bytes);
+}
+
+TEST(LmsZ210Tcp, AStalledScannerIsAskedAgainAndNoCallOverrunsItsTimeout) {
+  const Scan scan = test_scan(30, 80);
+  sim::LmsSimOptions so;
+  so.faults.stall_at_line = 40;
+  so.faults.stall_ms = 1500;
+  sim::LmsSimulator simulator(scan, so);
+  Loopback l;
+  std::jthread server([&] { simulator.serve(l.fd.get()); });
+  StopOnExit stopper{simulator};
+  TcpOptions to;
+  to.port = l.port;
+  LmsOptions lo;
+  lo.line_timeout = 400ms;
+  auto scanner = make_lms_z210(make_tcp_transport(to), lo);
+  FrameConfig f;
+  f.points = scan.rows;
+  f.lines = scan.cols;
+  ASSERT_TRUE(scanner->configure(f));
+  ASSERT_TRUE(scanner->start());
+  std::vector<uint32_t> got;
+  std::chrono::steady_clock::duration longest{};
+  const auto give_up = std::chrono::steady_clock::now() + 20s;
+  while (!scanner->finished() && std::chrono::steady_clock::now() < give_up) {
+    const auto t0 = std::chrono::steady_clock::now();
+    auto line = scanner->next_line(100ms);
+    longest = std::max(longest, std::chrono::steady_clock::now() - t0);
+    ASSERT_TRUE(line) << line.error().message;
+    if (*line) got.push_back((*line)->line);
+  }
+  ASSERT_EQ(static_cast<int>(got.size()), scan.cols);
+  for (int c = 0; c < scan.cols; ++c) ASSERT_EQ(got[c], uint32_t(c));
+  EXPECT_GE(scanner->stats().gaps, 1u) << "the silence was not noticed";
+  EXPECT_LT(longest, 400ms) << "next_line overran its 100 ms timeout";
 }
 
 TEST(LmsZ210Tcp, RefusedCommandsAndAGoneScannerAreErrors) {
