@@ -24,7 +24,7 @@ scanrig_test(texture_tests LABEL unit
   LIBS scanrig_core scanrig_sim TinyGLTF::TinyGLTF)
 scanrig_test(driver_tests LABEL drivers
   SOURCES drivers/test_lms_codec.cpp drivers/test_tcp_transport.cpp drivers/test_lms_scanner.cpp
-          drivers/test_v4l2.cpp
+          drivers/test_v4l2.cpp drivers/test_gpio.cpp
   LIBS scanrig_drivers scanrig_sim)
 # libserialport cannot open a pty by itself; the shim lets it (see the file).
 # It is built without sanitizers, since it is preloaded before their runtime.
