@@ -41,6 +41,12 @@ struct ScannerStats {
   std::string last_message;                           // the instrument's latest m-message
 };
 
+struct ScannerStatus {
+  enum class State { kIdle, kScanning, kMoving } state = State::kIdle;
+  uint32_t next_line = 0;  // the instrument's next line to send
+  double head_deg = 0;     // the head's angle now
+};
+
 class Scanner {
  public:
   virtual ~Scanner() = default;
@@ -51,6 +57,10 @@ class Scanner {
   // Link failures are handled inside (reconnect with backoff, resume from
   // the first missing line); an error means the scanner is gone for good.
   virtual Result<std::optional<ScanLine>> next_line(std::chrono::milliseconds timeout) = 0;
+  // Turns the head to `pan_deg` (not while scanning) and returns when it has
+  // arrived, or an error after `timeout`.
+  virtual Result<void> move_to(double pan_deg, std::chrono::milliseconds timeout) = 0;
+  virtual Result<ScannerStatus> status() = 0;
   virtual bool finished() const = 0;
   virtual const ScannerStats& stats() const = 0;
 };

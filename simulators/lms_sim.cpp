@@ -119,11 +119,23 @@ bool LmsSimulator::session(const Link& link) {
     const int host = host_baud(fd);
     return host > 0 && host != o_.baud;
   };
+  // A PA in progress: answered when the head arrives.
+  bool moving = false;
+  int64_t move_target = 0;
+  auto arrive = Clock::now();
   while (!stop_) {
     int wait_ms = 50;
-    if (scanning) {
-      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(due - Clock::now());
-      wait_ms = static_cast<int>(std::max<int64_t>(0, left.count()));
+    auto ms_until = [](Clock::time_point t) {
+      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(t - Clock::now());
+      return static_cast<int>(std::max<int64_t>(0, left.count()));
+    };
+    if (scanning) wait_ms = ms_until(due);
+    if (moving) wait_ms = std::min(wait_ms, ms_until(arrive));
+    if (moving && Clock::now() >= arrive) {
+      moving = false;
+      head_ugon4_ = move_target;
+      if (!send_text(lms::encode_reply({"PA", ""}))) return true;
+      continue;
     }
     pollfd p{fd, POLLIN, 0};
     const int r = ::poll(&p, 1, wait_ms);
@@ -165,7 +177,9 @@ bool LmsSimulator::session(const Link& link) {
             mask = static_cast<uint8_t>(m | lms::kRange);
         } else if (name == "ST") {
           const int64_t first = arg(0, 0);
-          if (first < 0 || first > lines) {
+          if (moving) {
+            rep.value = "ERR:BUSY";
+          } else if (first < 0 || first > lines) {
             rep.value = "ERR:RANGE";
           } else {
             next = static_cast<int>(first);
@@ -175,10 +189,24 @@ bool LmsSimulator::session(const Link& link) {
         } else if (name == "SP") {
           scanning = false;
         } else if (name == "SS") {
-          rep.value =
-              std::string(scanning ? "SCANNING" : "IDLE") + "," + std::to_string(next) + ",0";
+          rep.value = std::string(scanning ? "SCANNING"
+                                  : moving ? "MOVING"
+                                           : "IDLE") +
+                      "," + std::to_string(next) + "," + std::to_string(head_ugon4_.load());
         } else if (name == "PA") {
-          if (!cmd->args.size()) rep.value = "ERR:SYNTAX";
+          if (cmd->args.size() != 1) {
+            rep.value = "ERR:SYNTAX";
+          } else if (scanning || moving) {
+            rep.value = "ERR:BUSY";
+          } else {
+            // Turns the short way at the head's speed; the reply comes on arrival.
+            move_target = cmd->args[0];
+            const double deg = std::abs(double(move_target - head_ugon4_)) * 360.0 / 400.0 / 1e4;
+            arrive = Clock::now() + std::chrono::duration_cast<Clock::duration>(
+                                        std::chrono::duration<double>(deg / o_.head_deg_per_s));
+            moving = true;
+            continue;
+          }
         } else {
           rep.value = "ERR:UNKNOWN";
         }
@@ -199,6 +227,7 @@ bool LmsSimulator::session(const Link& link) {
     rec.mask = mask;
     const int c = next;
     rec.frame_angle_ugon4 = to_ugon4(-scan_.azimuth_rad(scan_.rows / 2, c));
+    head_ugon4_ = rec.frame_angle_ugon4;
     rec.timer_10us = static_cast<uint32_t>(next * 4000);
     for (int row = 0; row < scan_.rows; ++row) {
       rec.range_mm.push_back(scan_.valid(row, c)

@@ -26,8 +26,9 @@ struct LmsFaults {
 };
 
 struct LmsSimOptions {
-  double line_rate_hz = 0;  // 0: as fast as the link takes them
-  int baud = 0;             // serial: the instrument's baud rate, 8N1 (0: unlimited, any rate)
+  double line_rate_hz = 0;     // 0: as fast as the link takes them
+  int baud = 0;                // serial: the instrument's baud rate, 8N1 (0: unlimited, any rate)
+  double head_deg_per_s = 36;  // how fast PA turns the head
   LmsFaults faults;
 };
 
@@ -73,6 +74,7 @@ class LmsSimulator {
   LmsSimOptions o_;
   std::atomic<bool> stop_{false};
   std::atomic<int> lines_sent_{0};
+  std::atomic<int64_t> head_ugon4_{0};  // the head's angle, kept across connections
   size_t next_drop_ = 0;
   int records_ = 0;
 };

@@ -47,6 +47,41 @@ class LmsZ210 final : public Scanner {
     return command({"SP", {}});
   }
 
+  Result<void> move_to(double pan_deg, milliseconds timeout) override {
+    if (scanning_ && !finished())
+      return fail(ErrorCode::kInvalidInput, link_->describe() + ": PA while scanning");
+    if (!link_->is_open())
+      if (auto r = connect(); !r) return r;
+    // Once only: sent again while the head turns, PA would be refused as busy.
+    return command({"PA", {ugon4(pan_deg)}}, timeout, 1);
+  }
+
+  Result<ScannerStatus> status() override {
+    if (!link_->is_open())
+      if (auto r = connect(); !r) return std::unexpected(r.error());
+    auto v = ask({"SS", {}});
+    if (!v) return std::unexpected(v.error());
+    // <state>,<next line>,<head angle>
+    ScannerStatus st;
+    const auto c1 = v->find(','), c2 = v->find(',', c1 == std::string::npos ? c1 : c1 + 1);
+    const std::string state = v->substr(0, c1);
+    char* end = nullptr;
+    if (c1 == std::string::npos || c2 == std::string::npos)
+      return fail(ErrorCode::kIo,
+                  link_->describe() + ": SS reply '" + *v + "' is not state,line,angle");
+    st.next_line = static_cast<uint32_t>(std::strtoul(v->c_str() + c1 + 1, &end, 10));
+    st.head_deg = deg_of(std::strtoll(v->c_str() + c2 + 1, &end, 10));
+    if (state == "IDLE")
+      st.state = ScannerStatus::State::kIdle;
+    else if (state == "SCANNING")
+      st.state = ScannerStatus::State::kScanning;
+    else if (state == "MOVING")
+      st.state = ScannerStatus::State::kMoving;
+    else
+      return fail(ErrorCode::kIo, link_->describe() + ": SS state '" + state + "' unknown");
+    return st;
+  }
+
   bool finished() const override { return configured_ && expected_ >= uint32_t(frame_.lines); }
   const ScannerStats& stats() const override { return stats_; }
 
@@ -135,14 +170,25 @@ class LmsZ210 final : public Scanner {
                         o_.reply_timeout);
   }
 
-  // A command and its echoed reply; lines arriving meanwhile are kept.
-  Result<void> command(const lms::Command& c) {
-    for (int attempt = 0; attempt < 3; ++attempt) {
+  // A command and its echoed reply (the reply's value, empty for a plain
+  // echo); lines arriving meanwhile are kept.
+  Result<void> command(const lms::Command& c, std::optional<milliseconds> wait = {},
+                       int attempts = 3) {
+    auto r = ask(c, wait, attempts);
+    if (!r) return std::unexpected(r.error());
+    return {};
+  }
+
+  // A command lost on a noisy line is sent again, up to `attempts` times.
+  Result<std::string> ask(const lms::Command& c, std::optional<milliseconds> wait = {},
+                          int attempts = 3) {
+    const milliseconds timeout = wait.value_or(o_.reply_timeout);
+    for (int attempt = 0; attempt < attempts; ++attempt) {
       if (auto r = send(c); !r) {
-        if (auto rc = reconnect(false); !rc) return rc;
+        if (auto rc = reconnect(false); !rc) return std::unexpected(rc.error());
         continue;
       }
-      const auto deadline = Clock::now() + o_.reply_timeout;
+      const auto deadline = Clock::now() + timeout;
       while (Clock::now() < deadline) {
         for (auto it = replies_.begin(); it != replies_.end(); ++it)
           if (it->command == c.name) {
@@ -151,10 +197,10 @@ class LmsZ210 final : public Scanner {
             if (rep.is_error())
               return fail(ErrorCode::kInvalidInput,
                           link_->describe() + ": " + c.name + " refused: " + rep.value);
-            return {};
+            return rep.value;
           }
         if (auto r = pump(std::chrono::duration_cast<milliseconds>(deadline - Clock::now())); !r) {
-          if (auto rc = reconnect(false); !rc) return rc;
+          if (auto rc = reconnect(false); !rc) return std::unexpected(rc.error());
           break;
         }
       }

@@ -107,6 +107,43 @@ TEST(LmsZ210Tcp, AStalledScannerIsAskedAgainAndNoCallOverrunsItsTimeout) {
   EXPECT_LT(longest, 400ms) << "next_line overran its 100 ms timeout";
 }
 
+TEST(LmsZ210Tcp, TurnsTheHeadAndReportsItsStatus) {
+  const Scan scan = test_scan(20, 30);
+  sim::LmsSimOptions so;
+  so.head_deg_per_s = 360;
+  so.line_rate_hz = 100;
+  sim::LmsSimulator simulator(scan, so);
+  Loopback l;
+  std::jthread server([&] { simulator.serve(l.fd.get()); });
+  StopOnExit stopper{simulator};
+  TcpOptions to;
+  to.port = l.port;
+  auto scanner = make_lms_z210(make_tcp_transport(to), {});
+  const auto t0 = std::chrono::steady_clock::now();
+  ASSERT_TRUE(scanner->move_to(90, 5s));
+  const auto took = std::chrono::steady_clock::now() - t0;
+  EXPECT_GE(took, 200ms) << "PA answers when the head has arrived";
+  EXPECT_LT(took, 1s);
+  auto st = scanner->status();
+  ASSERT_TRUE(st) << st.error().message;
+  EXPECT_EQ(st->state, ScannerStatus::State::kIdle);
+  EXPECT_NEAR(st->head_deg, 90, 1e-3);
+  auto late = scanner->move_to(0, 50ms);  // 0.25 s of turning
+  ASSERT_FALSE(late);
+  EXPECT_NE(late.error().message.find("no reply to PA"), std::string::npos) << late.error().message;
+
+  FrameConfig f;
+  f.points = scan.rows;
+  f.lines = scan.cols;
+  std::this_thread::sleep_for(300ms);
+  ASSERT_TRUE(scanner->configure(f));
+  ASSERT_TRUE(scanner->start());
+  st = scanner->status();
+  ASSERT_TRUE(st);
+  EXPECT_EQ(st->state, ScannerStatus::State::kScanning);
+  EXPECT_FALSE(scanner->move_to(10, 1s)) << "the head cannot be sent elsewhere mid-frame";
+}
+
 TEST(LmsZ210Tcp, RefusedCommandsAndAGoneScannerAreErrors) {
   const Scan scan = test_scan(20, 50);
   sim::LmsSimulator simulator(scan, {});
