@@ -9,9 +9,11 @@
 
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <random>
 #include <string>
 #include <thread>
@@ -126,15 +128,9 @@ int main(int argc, char** argv) {
       "the record, which is\n dropped, counted and asked for again by the driver.)\n",
       kRealPointsPerS, kRealPointsPerS / kPoints, kPoints);
 
-  // End to end over loopback TCP: the simulator serving a 1850 x 444 frame as
-  // fast as it is read, with two pulled cables and garbage, the driver taking
-  // every line.
-  std::printf(
-      "\nEnd to end over loopback TCP, %d lines x %d points, simulator as fast as read, "
-      "hang-ups after 600 and 1200 lines sent:\n\n",
-      lines, kPoints);
-  std::printf("%-18s %8s %10s %10s %6s %11s %10s %9s %10s\n", "garbage per byte", "lines",
-              "in order", "lines/s", "gaps", "reconnects", "corrupted", "time s", "driver CPU");
+  // End to end: the simulator serving a 1850 x 444 frame, the driver taking
+  // every line, with garbage and two pulled cables; over loopback TCP (as
+  // fast as read) and over a pty through libserialport at a baud rate.
   scanrig::Scan scan = scanrig::Scan::allocate(kPoints, lines);
   for (int r = 0; r < kPoints; ++r)
     for (int c = 0; c < lines; ++c) {
@@ -144,35 +140,73 @@ int main(int argc, char** argv) {
       scan.azimuth_rad(r, c) = -0.003f * static_cast<float>(c);
       scan.elevation_rad(r, c) = 0.7f - 0.003f * static_cast<float>(r);
     }
+  struct Case {
+    const char* link;
+    double garbage;
+    int baud;  // pty only
+    int lines;
+  };
+  std::vector<Case> cases;
+  for (double garbage : {0.0, 1e-5, 1e-4, 1e-3}) cases.push_back({"tcp", garbage, 0, lines});
+  const bool pty = std::getenv("LD_PRELOAD") && std::strstr(std::getenv("LD_PRELOAD"), "pty_shim");
+  if (pty) {
+    cases.push_back({"pty", 1e-3, 4000000, lines});
+    cases.push_back({"pty", 0, 115200, std::min(lines, 60)});
+  }
+  std::printf(
+      "\nEnd to end, %d x %d frame (fewer lines at 115200 baud), hang-ups after 1/3 and 2/3 of "
+      "the lines sent:\n\n",
+      lines, kPoints);
+  std::printf("%-5s %8s %9s %6s %3s %10s %6s %8s %8s %5s %10s %6s %7s %8s %8s\n", "link", "baud",
+              "garbage", "lines", "ok", "lines/s", "gaps", "resends", "restarts", "recon",
+              "corrupted", "block", "time s", "CPU wall", "CPU real");
   nlohmann::json e2e = nlohmann::json::array();
-  for (double garbage : {0.0, 1e-5, 1e-4}) {
+  for (const Case& k : cases) {
     scanrig::sim::LmsSimOptions so;
-    so.faults.garbage_per_byte = garbage;
-    so.faults.drop_after_lines = {600, 1200};
+    so.faults.garbage_per_byte = k.garbage;
+    so.faults.drop_after_lines = {k.lines / 3, 2 * k.lines / 3};
+    so.baud = k.baud;
     scanrig::sim::LmsSimulator simulator(scan, so);
-    scanrig::UniqueFd lfd(::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0));
-    sockaddr_in a{};
-    a.sin_family = AF_INET;
-    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    socklen_t len = sizeof a;
-    if (::bind(lfd.get(), reinterpret_cast<sockaddr*>(&a), sizeof a) != 0 ||
-        ::listen(lfd.get(), 4) != 0 ||
-        ::getsockname(lfd.get(), reinterpret_cast<sockaddr*>(&a), &len) != 0)
-      return 1;
-    std::jthread server([&] { simulator.serve(lfd.get()); });
-    scanrig::TcpOptions to;
-    to.port = ntohs(a.sin_port);
-    auto scanner = scanrig::make_lms_z210(scanrig::make_tcp_transport(to), {});
+    std::unique_ptr<scanrig::Transport> link;
+    std::jthread server;
+    scanrig::UniqueFd lfd;
+    std::optional<scanrig::sim::PtyLine> line;
+    if (std::string(k.link) == "tcp") {
+      lfd.reset(::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0));
+      sockaddr_in a{};
+      a.sin_family = AF_INET;
+      a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+      socklen_t len = sizeof a;
+      if (::bind(lfd.get(), reinterpret_cast<sockaddr*>(&a), sizeof a) != 0 ||
+          ::listen(lfd.get(), 4) != 0 ||
+          ::getsockname(lfd.get(), reinterpret_cast<sockaddr*>(&a), &len) != 0)
+        return 1;
+      server = std::jthread([&] { simulator.serve(lfd.get()); });
+      scanrig::TcpOptions to;
+      to.port = ntohs(a.sin_port);
+      link = scanrig::make_tcp_transport(to);
+    } else {
+      auto made = scanrig::sim::PtyLine::create("/tmp/scanrig-bench-" + std::to_string(::getpid()) +
+                                                ".tty");
+      if (!made) return 1;
+      line.emplace(std::move(*made));
+      server = std::jthread([&] { simulator.serve(*line); });
+      scanrig::SerialOptions o;
+      o.device = line->link_path();
+      o.baud = k.baud;
+      link = scanrig::make_serial_transport(o);
+    }
+    auto scanner = scanrig::make_lms_z210(std::move(link), {});
     scanrig::FrameConfig f;
     f.points = kPoints;
-    f.lines = lines;
+    f.lines = k.lines;
     rusage r0{}, r1{};
     getrusage(RUSAGE_THREAD, &r0);
     const auto t0 = Clock::now();
     int got = 0;
     bool in_order = true;
     if (scanner->configure(f) && scanner->start())
-      while (!scanner->finished() && since(t0) < 120) {
+      while (!scanner->finished() && since(t0) < 300) {
         auto l = scanner->next_line(std::chrono::milliseconds(200));
         if (!l) break;
         if (*l) in_order = in_order && (*l)->line == uint32_t(got++);
@@ -180,6 +214,7 @@ int main(int argc, char** argv) {
     const double s = since(t0);
     getrusage(RUSAGE_THREAD, &r1);
     simulator.stop();
+    server = {};
     const double cpu = (r1.ru_utime.tv_sec - r0.ru_utime.tv_sec) +
                        (r1.ru_utime.tv_usec - r0.ru_utime.tv_usec) * 1e-6 +
                        (r1.ru_stime.tv_sec - r0.ru_stime.tv_sec) +
@@ -188,25 +223,41 @@ int main(int argc, char** argv) {
     // CPU per line at the instrument's real line rate, as a share of a core.
     const double real_share = cpu / std::max(1, got) * (kRealPointsPerS / kPoints);
     char gtxt[32];
-    std::snprintf(gtxt, sizeof gtxt, "%.0e", garbage);
-    std::printf("%-18s %8d %10s %10.0f %6llu %11llu %10llu %9.2f %9.2f%%\n",
-                garbage > 0 ? gtxt : "0", got, in_order ? "yes" : "NO", got / s,
-                (unsigned long long)st.gaps, (unsigned long long)st.reconnects,
-                (unsigned long long)st.corrupted_records, s, 100 * real_share);
-    e2e.push_back({{"garbage_per_byte", garbage},
+    std::snprintf(gtxt, sizeof gtxt, "%.0e", k.garbage);
+    const bool ok = got == k.lines && in_order;
+    std::printf(
+        "%-5s %8s %9s %6d %3s %10.0f %6llu %8llu %8llu %5llu %10llu %6u %7.2f %7.2f%% %7.2f%%\n",
+        k.link, k.baud ? std::to_string(k.baud).c_str() : "-", k.garbage > 0 ? gtxt : "0", got,
+        ok ? "yes" : "NO", got / s, (unsigned long long)st.gaps,
+        (unsigned long long)st.resend_requests, (unsigned long long)st.restarts,
+        (unsigned long long)st.reconnects, (unsigned long long)st.corrupted_records,
+        st.block_points, s, 100 * cpu / s, 100 * std::min(1.0, real_share));
+    e2e.push_back({{"link", k.link},
+                   {"baud", k.baud},
+                   {"garbage_per_byte", k.garbage},
+                   {"lines_asked", k.lines},
                    {"lines", got},
                    {"in_order", in_order},
                    {"lines_per_s", got / s},
                    {"gaps", st.gaps},
+                   {"resend_requests", st.resend_requests},
+                   {"restarts", st.restarts},
+                   {"duplicates", st.duplicates},
                    {"reconnects", st.reconnects},
                    {"corrupted", st.corrupted_records},
+                   {"block_points", st.block_points},
                    {"seconds", s},
+                   {"driver_cpu_share_of_wall", cpu / s},
                    {"driver_cpu_share_at_real_rate", real_share}});
   }
+  if (!pty)
+    std::printf(
+        "\n(pty rows need tests/drivers/pty_shim preloaded: scripts/bench.sh drivers does it)\n");
   std::printf(
-      "\n(driver CPU: the driver thread's CPU time per line times the instrument's real "
-      "line rate, as a share of one core)\n");
-  std::ofstream(json_path) << nlohmann::json{{"codec", out}, {"tcp_end_to_end", e2e}}.dump(1)
-                           << "\n";
+      "\n(CPU wall: the driver thread's CPU time over the run's time, a share of one core. CPU "
+      "real: its CPU time per line times the instrument's real 27 lines/s, meaningful where "
+      "the link is faster than that; at 115200 baud the link itself allows only about 2.3 "
+      "lines/s.)\n");
+  std::ofstream(json_path) << nlohmann::json{{"codec", out}, {"end_to_end", e2e}}.dump(1) << "\n";
   return 0;
 }

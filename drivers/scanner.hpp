@@ -32,10 +32,15 @@ struct ScanLine {
 };
 
 struct ScannerStats {
-  uint64_t lines = 0;       // delivered, once each, in order
-  uint64_t duplicates = 0;  // received again after a resend, dropped
-  uint64_t gaps = 0;        // a line missing in the stream: asked for again
+  uint64_t lines = 0;            // delivered, once each, in order
+  uint64_t duplicates = 0;       // records received again, dropped
+  uint64_t gaps = 0;             // runs of points lost in the stream
+  uint64_t resend_requests = 0;  // RL sent (a lost resend is asked for again)
+  uint64_t restarts = 0;         // the stream restarted from the first missing line (ST)
   uint64_t reconnects = 0;
+  uint64_t foreign_records = 0;  // records of another frame shape, ignored
+  uint32_t block_points = 0;     // points per record now (the driver adapts it to the noise)
+  double line_rate_hz = 0;       // lines delivered per second, recently (what the link carries)
   uint64_t corrupted_records = 0, skipped_bytes = 0;  // from the decoder
   uint64_t instrument_errors = 0;                     // mERROR:... messages
   std::string last_message;                           // the instrument's latest m-message
@@ -69,7 +74,9 @@ struct LmsOptions {
   std::chrono::milliseconds reply_timeout{1000};
   std::chrono::milliseconds backoff_first{50}, backoff_max{2000};
   std::chrono::milliseconds give_up_after{30000};  // of failed reconnects in a row
-  std::chrono::milliseconds line_timeout{2000};    // silence before missing lines are asked for
+  std::chrono::milliseconds line_timeout{2000};    // silence before the stream is restarted
+  std::chrono::milliseconds resend_timeout{300};   // an RL not answered by then is sent again
+  bool adaptive_blocks = true;                     // fit the record size to the line's noise (BK)
 };
 
 std::unique_ptr<Scanner> make_lms_z210(std::unique_ptr<Transport> link, const LmsOptions& options);

@@ -12,6 +12,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <deque>
 #include <random>
 #include <string>
 #include <thread>
@@ -119,6 +120,55 @@ bool LmsSimulator::session(const Link& link) {
     const int host = host_baud(fd);
     return host > 0 && host != o_.baud;
   };
+  // The instrument keeps the frame's lines for RL (or only its last ones).
+  const int retained = o_.retained_lines > 0 ? o_.retained_lines : scan_.cols;
+  int block = 0;  // points per record (BK); 0: a whole line
+  struct Resend {
+    int line, first, count;
+  };
+  std::deque<Resend> resends;  // sent before the next new line
+  // Points [first, first + count) of column `c`, as records of `block`
+  // points, each with the faults on the way out.
+  auto send_points = [&](int c, int first, int count, bool resent) {
+    const int step = block > 0 ? block : scan_.rows;
+    for (int f = first; f < first + count; f += step) {
+      const int n = std::min(step, first + count - f);
+      lms::LineRecord rec;
+      rec.line = static_cast<uint32_t>(c);
+      rec.mask = mask;
+      rec.frame_angle_ugon4 = to_ugon4(-scan_.azimuth_rad(scan_.rows / 2, c));
+      // The mirror sweeps a line in a quarter of the line period.
+      rec.timer_10us = static_cast<uint32_t>(c * 4000 + f * 1000 / scan_.rows);
+      rec.first_point = static_cast<uint16_t>(f);
+      rec.line_points = static_cast<uint16_t>(scan_.rows);
+      rec.resent = resent;
+      for (int row = f; row < f + n; ++row) {
+        rec.range_mm.push_back(
+            scan_.valid(row, c) ? static_cast<uint32_t>(std::lround(scan_.range_m(row, c) * 1000))
+                                : 0);
+        if (mask & lms::kAmplitude)
+          rec.amplitude.push_back(
+              static_cast<uint16_t>(std::lround(scan_.reflectance(row, c) * 65535)));
+        if (mask & lms::kLineAngle)
+          rec.line_angle_ugon4.push_back(to_ugon4(scan_.elevation_rad(row, c)));
+        if (mask & lms::kQuality) rec.quality.push_back(scan_.valid(row, c) ? 200 : 0);
+      }
+      auto bytes = lms::encode_line(rec);
+      if (!bytes) return false;
+      ++records_;
+      if (o_.faults.corrupt_every > 0 && records_ % o_.faults.corrupt_every == 0)
+        (*bytes)[bytes->size() / 2] ^= 0x5A;
+      std::vector<uint8_t> out;
+      out.reserve(bytes->size() + 16);
+      for (uint8_t b : *bytes) {
+        if (o_.faults.garbage_per_byte > 0 && U(g) < o_.faults.garbage_per_byte)
+          out.push_back(static_cast<uint8_t>(g()));
+        out.push_back(b);
+      }
+      if (!send_bytes(out.data(), out.size())) return false;
+    }
+    return true;
+  };
   // A PA in progress: answered when the head arrives.
   bool moving = false;
   int64_t move_target = 0;
@@ -130,6 +180,7 @@ bool LmsSimulator::session(const Link& link) {
       return static_cast<int>(std::max<int64_t>(0, left.count()));
     };
     if (scanning) wait_ms = ms_until(due);
+    if (!resends.empty()) wait_ms = 0;
     if (moving) wait_ms = std::min(wait_ms, ms_until(arrive));
     if (moving && Clock::now() >= arrive) {
       moving = false;
@@ -186,6 +237,23 @@ bool LmsSimulator::session(const Link& link) {
             scanning = next < lines;
             due = Clock::now();
           }
+        } else if (name == "BK") {
+          const int64_t b = arg(0, -1);
+          if (cmd->args.size() != 1 || b < 0 || b > lms::kMaxPoints)
+            rep.value = "ERR:RANGE";
+          else
+            block = static_cast<int>(b);
+        } else if (name == "RL") {
+          const int64_t l = arg(0, -1), first = arg(1, -1), count = arg(2, -1);
+          if (cmd->args.size() != 3 || l < 0 || l >= lines || first < 0 || count < 1 ||
+              first + count > scan_.rows)
+            rep.value = "ERR:RANGE";
+          else if (l >= next && scanning)
+            rep.value = "ERR:NOT_YET";
+          else if (l < next - retained)
+            rep.value = "ERR:GONE";
+          else if (resends.size() < 4096)
+            resends.push_back({int(l), int(first), int(count)});
         } else if (name == "SP") {
           scanning = false;
         } else if (name == "SS") {
@@ -215,6 +283,12 @@ bool LmsSimulator::session(const Link& link) {
       if (pending.size() > 64) pending.clear();  // no command is that long
       continue;
     }
+    if (!resends.empty()) {
+      const Resend rs = resends.front();
+      resends.pop_front();
+      if (!send_points(rs.line, rs.first, rs.count, true)) return true;
+      continue;
+    }
     if (!scanning || Clock::now() < due) continue;
 
     // The next line of the frame.
@@ -222,37 +296,8 @@ bool LmsSimulator::session(const Link& link) {
       return true;
     if (next == o_.faults.stall_at_line && o_.faults.stall_ms > 0)
       std::this_thread::sleep_for(std::chrono::milliseconds(o_.faults.stall_ms));
-    lms::LineRecord rec;
-    rec.line = static_cast<uint32_t>(next);
-    rec.mask = mask;
-    const int c = next;
-    rec.frame_angle_ugon4 = to_ugon4(-scan_.azimuth_rad(scan_.rows / 2, c));
-    head_ugon4_ = rec.frame_angle_ugon4;
-    rec.timer_10us = static_cast<uint32_t>(next * 4000);
-    for (int row = 0; row < scan_.rows; ++row) {
-      rec.range_mm.push_back(scan_.valid(row, c)
-                                 ? static_cast<uint32_t>(std::lround(scan_.range_m(row, c) * 1000))
-                                 : 0);
-      if (mask & lms::kAmplitude)
-        rec.amplitude.push_back(
-            static_cast<uint16_t>(std::lround(scan_.reflectance(row, c) * 65535)));
-      if (mask & lms::kLineAngle)
-        rec.line_angle_ugon4.push_back(to_ugon4(scan_.elevation_rad(row, c)));
-      if (mask & lms::kQuality) rec.quality.push_back(scan_.valid(row, c) ? 200 : 0);
-    }
-    auto bytes = lms::encode_line(rec);
-    if (!bytes) return true;
-    ++records_;
-    if (o_.faults.corrupt_every > 0 && records_ % o_.faults.corrupt_every == 0)
-      (*bytes)[bytes->size() / 2] ^= 0x5A;
-    std::vector<uint8_t> out;
-    out.reserve(bytes->size() + 16);
-    for (uint8_t b : *bytes) {
-      if (o_.faults.garbage_per_byte > 0 && U(g) < o_.faults.garbage_per_byte)
-        out.push_back(static_cast<uint8_t>(g()));
-      out.push_back(b);
-    }
-    if (!send_bytes(out.data(), out.size())) return true;
+    head_ugon4_ = to_ugon4(-scan_.azimuth_rad(scan_.rows / 2, next));
+    if (!send_points(next, 0, scan_.rows, false)) return true;
     ++lines_sent_;
     ++next;
     due += std::chrono::duration_cast<Clock::duration>(period);

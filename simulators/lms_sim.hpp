@@ -29,6 +29,7 @@ struct LmsSimOptions {
   double line_rate_hz = 0;     // 0: as fast as the link takes them
   int baud = 0;                // serial: the instrument's baud rate, 8N1 (0: unlimited, any rate)
   double head_deg_per_s = 36;  // how fast PA turns the head
+  int retained_lines = 0;      // lines kept for RL (0: the whole frame)
   LmsFaults faults;
 };
 

@@ -8,7 +8,8 @@ namespace scanrig::lms {
 
 namespace {
 
-constexpr uint8_t kSync0 = 0xA5, kSync1 = 0x5A, kTypeLine = 0x4C, kVersion = 1;
+constexpr uint8_t kSync0 = 0xA5, kSync1 = 0x5A, kTypeLine = 0x4C, kVersion = 2;
+constexpr uint8_t kFlagResent = 1;
 constexpr size_t kMaxAscii = 256;
 
 const std::array<uint32_t, 256>& crc_table() {
@@ -74,6 +75,11 @@ Result<std::vector<uint8_t>> encode_line(const LineRecord& r) {
     return fail(ErrorCode::kInvalidInput,
                 "line " + std::to_string(r.line) + ": " + std::to_string(n) +
                     " points (the record carries 1 to " + std::to_string(kMaxPoints) + ")");
+  const size_t line_points = r.line_points ? r.line_points : n;
+  if (line_points > kMaxPoints || r.first_point + n > line_points)
+    return fail(ErrorCode::kInvalidInput,
+                "line " + std::to_string(r.line) + ": points " + std::to_string(r.first_point) +
+                    "+" + std::to_string(n) + " beyond the line's " + std::to_string(line_points));
   if (!(r.mask & kRange) || (r.mask & ~0x0F))
     return fail(ErrorCode::kInvalidInput, "line " + std::to_string(r.line) + ": bad block mask");
   if ((r.mask & kAmplitude && r.amplitude.size() != n) ||
@@ -90,9 +96,11 @@ Result<std::vector<uint8_t>> encode_line(const LineRecord& r) {
   put<uint32_t>(out, r.line);
   put<int32_t>(out, r.frame_angle_ugon4);
   put<uint32_t>(out, r.timer_10us);
+  put<uint16_t>(out, r.first_point);
   put<uint16_t>(out, static_cast<uint16_t>(n));
+  put<uint16_t>(out, static_cast<uint16_t>(line_points));
   out.push_back(r.mask);
-  out.push_back(0);
+  out.push_back(r.resent ? kFlagResent : 0);
   for (size_t i = 0; i < n; ++i) {
     put<uint32_t>(out, r.range_mm[i]);
     if (r.mask & kAmplitude) put<uint16_t>(out, r.amplitude[i]);
@@ -167,10 +175,13 @@ std::optional<Unit> Decoder::next() {
         continue;
       }
       if (avail < kHeaderBytes) return std::nullopt;
-      const uint16_t n = get<uint16_t>(p + 16);
-      const uint8_t mask = p[18];
-      if (p[2] != kTypeLine || p[3] != kVersion || n == 0 || n > kMaxPoints || !(mask & kRange) ||
-          (mask & ~0x0F) || p[19] != 0) {
+      const uint16_t first = get<uint16_t>(p + 16);
+      const uint16_t n = get<uint16_t>(p + 18);
+      const uint16_t line_points = get<uint16_t>(p + 20);
+      const uint8_t mask = p[22], flags = p[23];
+      if (p[2] != kTypeLine || p[3] != kVersion || n == 0 || line_points > kMaxPoints ||
+          size_t(first) + n > line_points || !(mask & kRange) || (mask & ~0x0F) ||
+          (flags & ~kFlagResent)) {
         skip(1);
         continue;
       }
@@ -187,6 +198,9 @@ std::optional<Unit> Decoder::next() {
       r.line = get<uint32_t>(p + 4);
       r.frame_angle_ugon4 = get<int32_t>(p + 8);
       r.timer_10us = get<uint32_t>(p + 12);
+      r.first_point = first;
+      r.line_points = line_points;
+      r.resent = flags & kFlagResent;
       r.mask = mask;
       r.range_mm.resize(n);
       if (mask & kAmplitude) r.amplitude.resize(n);

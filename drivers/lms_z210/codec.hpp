@@ -23,13 +23,18 @@ enum Block : uint8_t {
   kQuality = 8,
 };
 constexpr int kMaxPoints = 1000;
-constexpr size_t kHeaderBytes = 20, kCrcBytes = 4;
+constexpr size_t kHeaderBytes = 24, kCrcBytes = 4;
 size_t point_bytes(uint8_t mask);
 
+// A record carries a run of a line's points: the whole line, or a block of
+// it (BK sets the block size), first_point counted from the top of the line.
 struct LineRecord {
   uint32_t line = 0;              // number in the frame, from 0
   int32_t frame_angle_ugon4 = 0;  // head angle, 1e-4 gon
-  uint32_t timer_10us = 0;        // at the line's first point
+  uint32_t timer_10us = 0;        // at the record's first point
+  uint16_t first_point = 0;
+  uint16_t line_points = 0;  // points in the whole line (0 when encoding: the record's count)
+  bool resent = false;       // sent again in answer to RL
   uint8_t mask = kRange | kAmplitude;
   std::vector<uint32_t> range_mm;         // 0: no return
   std::vector<uint16_t> amplitude;        // when the mask has it

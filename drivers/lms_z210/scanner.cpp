@@ -3,8 +3,10 @@
 // that resume from the first missing line.
 #include "drivers/scanner.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <deque>
+#include <map>
 #include <thread>
 
 #include "drivers/lms_z210/codec.hpp"
@@ -15,6 +17,8 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 using std::chrono::milliseconds;
+
+constexpr uint8_t kMask = lms::kRange | lms::kAmplitude | lms::kLineAngle;
 
 int64_t ugon4(double deg) { return std::llround(deg * 400.0 / 360.0 * 1e4); }
 double deg_of(int64_t u) { return double(u) / 1e4 * 360.0 / 400.0; }
@@ -37,6 +41,9 @@ class LmsZ210 final : public Scanner {
   Result<void> start() override {
     if (!configured_) return fail(ErrorCode::kInvalidInput, "start before configure");
     expected_ = 0;
+    partial_.clear();
+    asked_.clear();
+    stream_pos_.reset();
     scanning_ = true;
     last_progress_ = Clock::now();
     return command({"ST", {0}});
@@ -91,19 +98,19 @@ class LmsZ210 final : public Scanner {
       while (!queue_.empty()) {
         lms::LineRecord r = std::move(queue_.front());
         queue_.pop_front();
-        if (auto line = accept(std::move(r))) return line;
+        take(std::move(r));
       }
+      if (auto line = deliver()) return line;
       if (finished()) return std::optional<ScanLine>{};
-      // A silent instrument with lines still to come: ask again.
-      if (scanning_ && Clock::now() - last_progress_ > o_.line_timeout) {
-        ++stats_.gaps;
-        last_progress_ = Clock::now();
-        if (auto r = send({"ST", {expected_}}); !r)
+      if (scanning_) {
+        if (auto r = chase(); !r)
+          if (auto c = reconnect(); !c) return std::unexpected(c.error());
+        if (auto r = adapt_block(); !r)
           if (auto c = reconnect(); !c) return std::unexpected(c.error());
       }
       const auto now = Clock::now();
       if (now >= deadline) return std::optional<ScanLine>{};
-      if (auto r = pump(std::chrono::duration_cast<milliseconds>(deadline - now)); !r)
+      if (auto r = pump(std::chrono::ceil<milliseconds>(deadline - now)); !r)
         if (auto c = reconnect(); !c) return std::unexpected(c.error());
     }
   }
@@ -121,8 +128,19 @@ class LmsZ210 final : public Scanner {
       } else if (auto* m = std::get_if<lms::Message>(&*u)) {
         stats_.last_message = m->text;
         stats_.instrument_errors += m->is_error();
+        // The frame is complete: whatever is still missing was lost.
+        if (m->text.rfind("INFO:SCAN_END", 0) == 0 && stream_pos_)
+          note_lost(*stream_pos_, pos(uint32_t(frame_.lines), 0));
       } else {
-        replies_.push_back(std::get<lms::Reply>(*u));
+        const lms::Reply& rep = std::get<lms::Reply>(*u);
+        if (rep.command == "RL") {
+          // RL is not waited for; a refusal of a line it no longer keeps
+          // means the stream has to be restarted.
+          if (rep.value == "ERR:GONE") resend_gone_ = true;
+        } else {
+          replies_.push_back(rep);
+          if (replies_.size() > 64) replies_.erase(replies_.begin());
+        }
       }
     }
     stats_.corrupted_records = decoder_.stats().corrupted_records;
@@ -130,38 +148,191 @@ class LmsZ210 final : public Scanner {
     return {};
   }
 
-  std::optional<ScanLine> accept(lms::LineRecord r) {
-    // The stream going back shows that a resend has taken effect.
-    if (r.line < last_seen_) restart_seen_ = true;
-    last_seen_ = r.line;
+  // A line being put together from its records.
+  struct Partial {
+    int32_t frame_angle_ugon4 = 0;
+    uint32_t timer_10us = 0;
+    std::vector<uint32_t> range_mm;
+    std::vector<uint16_t> amplitude;
+    std::vector<int32_t> line_angle_ugon4;
+    std::vector<uint8_t> have;
+    int missing = 0;
+  };
+  // Stream positions: (line, point) packed so that they order as the stream.
+  static uint64_t pos(uint32_t line, uint32_t point) { return (uint64_t(line) << 16) | point; }
+
+  Partial& partial(uint32_t line) {
+    auto [it, fresh] = partial_.try_emplace(line);
+    if (fresh) {
+      const size_t n = size_t(frame_.points);
+      it->second.range_mm.assign(n, 0);
+      it->second.amplitude.assign(n, 0);
+      it->second.line_angle_ugon4.assign(n, 0);
+      it->second.have.assign(n, 0);
+      it->second.missing = frame_.points;
+    }
+    return it->second;
+  }
+
+  // A record from the instrument: its points go into their line; a jump in
+  // the stream shows what was lost on the way, which is asked for again.
+  void take(lms::LineRecord r) {
+    const size_t n = r.range_mm.size();
+    if (r.line_points != frame_.points || r.line >= uint32_t(frame_.lines)) {
+      ++stats_.foreign_records;  // not this frame's shape: a firmware or configuration mismatch
+      return;
+    }
+    if (!r.resent) {
+      const uint64_t at = pos(r.line, r.first_point);
+      if (stream_pos_ && at > *stream_pos_) note_lost(*stream_pos_, at);
+      const uint32_t end = r.first_point + uint32_t(n);
+      stream_pos_ = end == uint32_t(frame_.points) ? pos(r.line + 1, 0) : pos(r.line, end);
+    }
     if (r.line < expected_) {
       ++stats_.duplicates;
-      return std::nullopt;
+      return;
     }
-    if (r.line > expected_) {
-      // A line is missing: ask for the stream again from it, once per gap,
-      // or again when the resent stream lost it too.
-      if (resend_from_ != int64_t(expected_) || restart_seen_) {
-        ++stats_.gaps;
-        resend_from_ = expected_;
-        restart_seen_ = false;
-        (void)send({"ST", {expected_}});  // a failure shows on the next read
+    Partial& p = partial(r.line);
+    if (r.first_point == 0) {
+      p.frame_angle_ugon4 = r.frame_angle_ugon4;
+      p.timer_10us = r.timer_10us;
+    }
+    bool fresh = false;
+    for (size_t i = 0; i < n; ++i) {
+      const size_t k = r.first_point + i;
+      if (p.have[k]) continue;
+      fresh = true;
+      p.have[k] = 1;
+      --p.missing;
+      p.range_mm[k] = r.range_mm[i];
+      if (!r.amplitude.empty()) p.amplitude[k] = r.amplitude[i];
+      if (!r.line_angle_ugon4.empty()) p.line_angle_ugon4[k] = r.line_angle_ugon4[i];
+    }
+    if (fresh) {
+      last_progress_ = Clock::now();
+    } else {
+      ++stats_.duplicates;
+    }
+    window_bytes_ += lms::kHeaderBytes + n * lms::point_bytes(r.mask) + lms::kCrcBytes;
+    ++window_records_;
+  }
+
+  // Everything between two stream positions that has not arrived.
+  void note_lost(uint64_t from, uint64_t to) {
+    const uint32_t N = uint32_t(frame_.points);
+    for (uint32_t line = uint32_t(from >> 16); line <= uint32_t(to >> 16); ++line) {
+      if (line >= uint32_t(frame_.lines)) break;
+      const uint32_t first = line == uint32_t(from >> 16) ? uint32_t(from & 0xffff) : 0;
+      const uint32_t end = line == uint32_t(to >> 16) ? uint32_t(to & 0xffff) : N;
+      if (line < expected_ || first >= end) continue;
+      stats_.gaps += ask_again(line, first, end);
+    }
+  }
+
+  // RL for the runs of [first, end) of a line still missing; remembered so
+  // that a resend lost in its turn is asked for again.
+  // Returns how many runs were asked for.
+  int ask_again(uint32_t line, uint32_t first, uint32_t end) {
+    Partial& p = partial(line);
+    int runs = 0;
+    for (uint32_t k = first; k < end;) {
+      if (p.have[k]) {
+        ++k;
+        continue;
       }
-      return std::nullopt;
+      uint32_t e = k;
+      while (e < end && !p.have[e]) ++e;
+      ++stats_.resend_requests;
+      (void)send({"RL", {line, k, e - k}});  // a failure shows on the next read
+      asked_.push_back({line, k, e, Clock::now()});
+      ++runs;
+      k = e;
     }
-    ++expected_;
-    ++stats_.lines;
-    last_progress_ = Clock::now();
+    return runs;
+  }
+
+  // Keeps the missing points coming: resends that did not arrive are asked
+  // for again; a line the instrument no longer keeps (RL refused as GONE),
+  // or silence, restarts the stream from the first line not delivered.
+  Result<void> chase() {
+    const auto now = Clock::now();
+    std::vector<Asked> again;
+    for (auto it = asked_.begin(); it != asked_.end();) {
+      if (it->line < expected_) {
+        it = asked_.erase(it);
+      } else if (now - it->when > o_.resend_timeout) {
+        again.push_back(*it);
+        it = asked_.erase(it);
+      } else {
+        ++it;
+      }
+    }
+    for (const Asked& a : again) ask_again(a.line, a.first, a.end);
+    if (resend_gone_ || now - last_progress_ > o_.line_timeout) {
+      resend_gone_ = false;
+      last_progress_ = now;
+      asked_.clear();
+      ++stats_.restarts;
+      stream_pos_.reset();
+      return send({"ST", {expected_}});
+    }
+    return {};
+  }
+
+  std::optional<ScanLine> deliver() {
+    auto it = partial_.find(expected_);
+    if (it == partial_.end() || it->second.missing > 0) return std::nullopt;
+    Partial p = std::move(it->second);
+    partial_.erase(it);
     ScanLine l;
-    l.line = r.line;
-    l.frame_angle_deg = deg_of(r.frame_angle_ugon4);
-    l.timer_s = r.timer_10us * 1e-5;
+    l.line = expected_++;
+    ++stats_.lines;
+    // The line rate the link really carries, over about the last 20 lines.
+    const auto now = Clock::now();
+    if (last_delivery_) {
+      const double dt = std::chrono::duration<double>(now - *last_delivery_).count();
+      if (dt > 0)
+        stats_.line_rate_hz =
+            stats_.line_rate_hz > 0 ? 0.95 * stats_.line_rate_hz + 0.05 / dt : 1 / dt;
+    }
+    last_delivery_ = now;
+    l.frame_angle_deg = deg_of(p.frame_angle_ugon4);
+    l.timer_s = p.timer_10us * 1e-5;
     l.received = Clock::now();
-    l.range_m.reserve(r.range_mm.size());
-    for (uint32_t mm : r.range_mm) l.range_m.push_back(float(mm) / 1000.f);
-    for (uint16_t a : r.amplitude) l.amplitude.push_back(float(a) / 65535.f);
-    for (int32_t a : r.line_angle_ugon4) l.line_angle_deg.push_back(float(deg_of(a)));
+    l.range_m.reserve(p.range_mm.size());
+    for (uint32_t mm : p.range_mm) l.range_m.push_back(float(mm) / 1000.f);
+    for (uint16_t a : p.amplitude) l.amplitude.push_back(float(a) / 65535.f);
+    for (int32_t a : p.line_angle_ugon4) l.line_angle_deg.push_back(float(deg_of(a)));
     return l;
+  }
+
+  // Chooses the record size for the line's noise: with a byte error rate q
+  // and h bytes of framing per record, records of sqrt(h / q) bytes carry
+  // the most (longer ones are lost too often, shorter ones are mostly
+  // framing). q is estimated from the share of records that arrived damaged.
+  Result<void> adapt_block() {
+    const uint64_t corrupted = decoder_.stats().corrupted_records - window_corrupted0_;
+    const uint64_t seen = window_records_ + corrupted;
+    if (!o_.adaptive_blocks || seen < 64) return {};
+    const double avg_bytes = window_records_ ? double(window_bytes_) / window_records_ : 1e4;
+    const double f = double(corrupted) / double(seen);
+    const int S = int(lms::point_bytes(kMask));
+    const int h = int(lms::kHeaderBytes + lms::kCrcBytes);
+    int want = frame_.points;
+    if (f > 0) {
+      const double q = -std::log1p(-std::min(f, 0.999)) / avg_bytes;
+      want = int((std::sqrt(h / q) - h) / S);
+    } else if (block_ > 0) {
+      want = block_ * 2;
+    }
+    want = std::clamp(want, 8, frame_.points);
+    window_records_ = window_bytes_ = 0;
+    window_corrupted0_ = decoder_.stats().corrupted_records;
+    const int current = block_ > 0 ? block_ : frame_.points;
+    if (std::abs(want - current) * 4 <= current) return {};
+    block_ = want >= frame_.points ? 0 : want;
+    stats_.block_points = uint32_t(block_ > 0 ? block_ : frame_.points);
+    return command({"BK", {block_}});
   }
 
   Result<void> send(const lms::Command& c) {
@@ -199,7 +370,7 @@ class LmsZ210 final : public Scanner {
                           link_->describe() + ": " + c.name + " refused: " + rep.value);
             return rep.value;
           }
-        if (auto r = pump(std::chrono::duration_cast<milliseconds>(deadline - Clock::now())); !r) {
+        if (auto r = pump(std::chrono::ceil<milliseconds>(deadline - Clock::now())); !r) {
           if (auto rc = reconnect(false); !rc) return std::unexpected(rc.error());
           break;
         }
@@ -217,7 +388,8 @@ class LmsZ210 final : public Scanner {
     if (auto r = command({"FS", {ugon4(f.azimuth_start_deg), ugon4(f.azimuth_span_deg), f.lines}});
         !r)
       return r;
-    return command({"DM", {lms::kRange | lms::kAmplitude | lms::kLineAngle}});
+    if (auto r = command({"DM", {kMask}}); !r) return r;
+    return command({"BK", {block_}});
   }
 
   Result<void> connect() { return link_->open(); }
@@ -238,13 +410,13 @@ class LmsZ210 final : public Scanner {
       wait = std::min(o_.backoff_max, wait * 2);
     }
     decoder_ = lms::Decoder();  // a half record from the old link is no use
+    window_corrupted0_ = 0;
     queue_.clear();
     replies_.clear();
+    asked_.clear();
+    stream_pos_.reset();
     if (!resume || !configured_) return {};
     if (auto r = send_configuration(); !r) return r;
-    resend_from_ = -1;
-    restart_seen_ = false;
-    last_seen_ = expected_;
     last_progress_ = Clock::now();
     if (scanning_) return command({"ST", {expected_}});
     return {};
@@ -254,10 +426,18 @@ class LmsZ210 final : public Scanner {
   LmsOptions o_;
   FrameConfig frame_;
   bool configured_ = false, scanning_ = false;
-  uint32_t expected_ = 0;
-  int64_t resend_from_ = -1;
-  uint32_t last_seen_ = 0;
-  bool restart_seen_ = false;
+  uint32_t expected_ = 0;  // the next line to deliver
+  std::map<uint32_t, Partial> partial_;
+  std::optional<uint64_t> stream_pos_;  // where the instrument's stream is (new records)
+  struct Asked {
+    uint32_t line, first, end;
+    Clock::time_point when;
+  };
+  std::vector<Asked> asked_;
+  bool resend_gone_ = false;
+  std::optional<Clock::time_point> last_delivery_;
+  int block_ = 0;  // points per record asked of the instrument; 0: whole lines
+  uint64_t window_records_ = 0, window_bytes_ = 0, window_corrupted0_ = 0;
   Clock::time_point last_progress_ = Clock::now();
   lms::Decoder decoder_;
   std::deque<lms::LineRecord> queue_;

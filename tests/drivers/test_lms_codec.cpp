@@ -17,6 +17,11 @@ LineRecord random_line(std::mt19937& g, uint32_t line, uint8_t mask, int points)
   r.mask = mask;
   r.frame_angle_ugon4 = static_cast<int32_t>(g() % 3700000) - 10000;
   r.timer_10us = g();
+  // Some records are blocks of a longer line, some answer a resend.
+  const int rest = g() % 3 == 0 ? static_cast<int>(g() % 60) : 0;
+  r.line_points = static_cast<uint16_t>(std::min(kMaxPoints, points + rest));
+  r.first_point = static_cast<uint16_t>(g() % (r.line_points - points + 1));
+  r.resent = g() % 4 == 0;
   for (int i = 0; i < points; ++i) {
     r.range_mm.push_back(g() % 8 == 0 ? 0 : 500 + g() % 350000);
     if (mask & kAmplitude) r.amplitude.push_back(static_cast<uint16_t>(g()));
@@ -85,6 +90,14 @@ TEST(LmsCodec, RefusesRecordsTheProtocolCannotCarry) {
   r.mask = kAmplitude;  // no range block
   r.amplitude.assign(10, 1);
   EXPECT_FALSE(encode_line(r));
+  r.mask = kRange | kAmplitude;
+  r.line_points = 12;
+  r.first_point = 3;  // points 3..12 of a 12-point line
+  const auto beyond = encode_line(r);
+  ASSERT_FALSE(beyond);
+  EXPECT_NE(beyond.error().message.find("beyond the line's 12"), std::string::npos);
+  r.first_point = 2;
+  EXPECT_TRUE(encode_line(r));
 }
 
 TEST(LmsCodec, CommandsParseStrictly) {

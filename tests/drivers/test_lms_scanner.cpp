@@ -63,13 +63,67 @@ TEST(LmsZ210Tcp, EveryLineOnceInOrderThroughGarbageDamageAndTwoDisconnects) {
   EXPECT_GE(s.reconnects, 2u);
   EXPECT_GT(s.corrupted_records, 0u);
   EXPECT_GT(s.gaps, 0u);
+  EXPECT_GE(s.resend_requests, s.gaps);
   EXPECT_GE(s.instrument_errors, 1u);
   std::printf(
-      "lines %llu, duplicates dropped %llu, gaps asked again %llu, reconnects %llu, "
-      "corrupted %llu, garbage bytes %llu\n",
+      "lines %llu, duplicates dropped %llu, gaps %llu, resends asked %llu, restarts %llu, "
+      "reconnects %llu, corrupted %llu, garbage bytes %llu, block %u points\n",
       (unsigned long long)s.lines, (unsigned long long)s.duplicates, (unsigned long long)s.gaps,
+      (unsigned long long)s.resend_requests, (unsigned long long)s.restarts,
       (unsigned long long)s.reconnects, (unsigned long long)s.corrupted_records,
-      (unsigned long long)s.skipped_bytes);
+      (unsigned long long)s.skipped_bytes, s.block_points);
+}
+
+// The target, on a smaller frame: 1e-3 garbage per byte damages
+// nearly every whole-line record, so the driver shrinks the records and asks
+// for the lost ones again; where the instrument no longer keeps a line, it
+// restarts the stream from it.
+void expect_whole_frame_under_heavy_noise(int retained_lines) {
+  const Scan scan = test_scan(120, 300);
+  sim::LmsSimOptions so;
+  so.faults.garbage_per_byte = 1e-3;
+  so.faults.drop_after_lines = {100, 200};
+  so.retained_lines = retained_lines;
+  sim::LmsSimulator simulator(scan, so);
+  Loopback l;
+  std::jthread server([&] { simulator.serve(l.fd.get()); });
+  StopOnExit stopper{simulator};
+  TcpOptions to;
+  to.port = l.port;
+  LmsOptions lo;
+  lo.line_timeout = 500ms;
+  auto scanner = make_lms_z210(make_tcp_transport(to), lo);
+  FrameConfig f;
+  f.points = scan.rows;
+  f.lines = scan.cols;
+  ASSERT_TRUE(scanner->configure(f));
+  ASSERT_TRUE(scanner->start());
+  int got = 0;
+  const auto give_up = std::chrono::steady_clock::now() + 60s;
+  while (!scanner->finished() && std::chrono::steady_clock::now() < give_up) {
+    auto line = scanner->next_line(200ms);
+    ASSERT_TRUE(line) << line.error().message;
+    if (!*line) continue;
+    ASSERT_EQ((*line)->line, uint32_t(got));
+    const int c = got++;
+    for (int r = 0; r < scan.rows; r += 3)
+      ASSERT_NEAR((*line)->range_m[r], scan.valid(r, c) ? scan.range_m(r, c) : 0.f, 6e-4f);
+  }
+  EXPECT_EQ(got, scan.cols);
+  const ScannerStats& s = scanner->stats();
+  EXPECT_GT(s.resend_requests, 0u);
+  EXPECT_LT(s.block_points, uint32_t(scan.rows)) << "records were not shrunk for the noise";
+  if (retained_lines > 0) {
+    EXPECT_GT(s.restarts, 0u) << "RL for a line no longer kept";
+  }
+}
+
+TEST(LmsZ210Tcp, WholeFrameUnderHeavyNoiseBySmallerRecordsAndResends) {
+  expect_whole_frame_under_heavy_noise(0);
+}
+
+TEST(LmsZ210Tcp, ALineTheInstrumentNoLongerKeepsRestartsTheStream) {
+  expect_whole_frame_under_heavy_noise(2);
 }
 
 TEST(LmsZ210Tcp, AStalledScannerIsAskedAgainAndNoCallOverrunsItsTimeout) {
@@ -103,7 +157,7 @@ TEST(LmsZ210Tcp, AStalledScannerIsAskedAgainAndNoCallOverrunsItsTimeout) {
   }
   ASSERT_EQ(static_cast<int>(got.size()), scan.cols);
   for (int c = 0; c < scan.cols; ++c) ASSERT_EQ(got[c], uint32_t(c));
-  EXPECT_GE(scanner->stats().gaps, 1u) << "the silence was not noticed";
+  EXPECT_GE(scanner->stats().restarts, 1u) << "the silence was not noticed";
   EXPECT_LT(longest, 400ms) << "next_line overran its 100 ms timeout";
 }
 

@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <thread>
 
+#include "drivers/lms_z210/codec.hpp"
 #include "drivers/scanner.hpp"
 #include "simulators/lms_sim.hpp"
 #include "tests/drivers/lms_fixture.hpp"
@@ -176,7 +177,7 @@ TEST(LmsZ210Pty, LineRateFollowsTheBaudRate) {
   so.baud = 9600;
   const PtyRun run = run_scan(scan, so, 9600);
   ASSERT_EQ(static_cast<int>(run.lines.size()), scan.cols);
-  const double bytes = scan.cols * (20 + 20 * 10 + 4.0);
+  const double bytes = scan.cols * (lms::kHeaderBytes + 20 * 10 + lms::kCrcBytes);
   EXPECT_GT(run.seconds, 0.9 * bytes / 960) << "faster than 9600 baud carries";
   EXPECT_LT(run.seconds, 1.5 * bytes / 960 + 1.0);
 }
