@@ -10,6 +10,16 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "" FORCE)
 endif()
 
+# Every layer's errors are std::expected: say so at once when the compiler
+# and its library lack it (Debian 12's clang 14 with libstdc++ 12 does).
+include(CheckCXXSourceCompiles)
+check_cxx_source_compiles("#include <expected>
+int main() { std::expected<int, int> e = 1; return *e - 1; }" SCANRIG_HAS_STD_EXPECTED)
+if(NOT SCANRIG_HAS_STD_EXPECTED)
+  message(FATAL_ERROR "${CMAKE_CXX_COMPILER_ID} ${CMAKE_CXX_COMPILER_VERSION} has no std::expected "
+          "(C++23): build with g++ 12 or later, or Clang 16 or later")
+endif()
+
 option(SCANRIG_WERROR "Treat warnings as errors" ON)
 option(SCANRIG_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(SCANRIG_BUILD_TESTS "Build the tests" ON)

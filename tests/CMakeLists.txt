@@ -26,6 +26,24 @@ scanrig_test(driver_tests LABEL drivers
   SOURCES drivers/test_lms_codec.cpp drivers/test_tcp_transport.cpp drivers/test_lms_scanner.cpp
           drivers/test_v4l2.cpp drivers/test_gpio.cpp
   LIBS scanrig_drivers scanrig_sim)
+# The codec's fuzz target. -DSCANRIG_FUZZ=ON links it with libFuzzer (needs
+# a Clang whose library has std::expected: docs/development.md); otherwise a
+# main of its own runs it on seeded damaged streams, as a test.
+option(SCANRIG_FUZZ "Build the codec fuzz target with libFuzzer (Clang)" OFF)
+add_executable(lms_codec_fuzz drivers/fuzz_lms_codec.cpp)
+target_link_libraries(lms_codec_fuzz PRIVATE scanrig_drivers scanrig_warnings)
+if(SCANRIG_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "SCANRIG_FUZZ needs Clang (libFuzzer); configure with CXX=clang++")
+  endif()
+  target_compile_definitions(lms_codec_fuzz PRIVATE SCANRIG_LIBFUZZER)
+  target_compile_options(lms_codec_fuzz PRIVATE -fsanitize=fuzzer)
+  target_link_options(lms_codec_fuzz PRIVATE -fsanitize=fuzzer)
+else()
+  add_test(NAME LmsCodecFuzz.SeededDamagedStreams COMMAND lms_codec_fuzz)
+  set_tests_properties(LmsCodecFuzz.SeededDamagedStreams PROPERTIES LABELS drivers)
+endif()
+
 # libserialport cannot open a pty by itself; the shim lets it (see the file).
 # It is built without sanitizers, since it is preloaded before their runtime.
 add_library(pty_shim MODULE drivers/pty_shim.cpp)
