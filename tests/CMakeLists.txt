@@ -49,11 +49,17 @@ endif()
 add_library(pty_shim MODULE drivers/pty_shim.cpp)
 set_target_properties(pty_shim PROPERTIES COMPILE_OPTIONS "" LINK_OPTIONS "")
 target_link_libraries(pty_shim PRIVATE ${CMAKE_DL_LIBS})
+# Under ASan its runtime must come first in the preload list.
+set(pty_preload "$<TARGET_FILE:pty_shim>")
+if(SCANRIG_SANITIZE)
+  execute_process(COMMAND ${CMAKE_CXX_COMPILER} -print-file-name=libasan.so
+                  OUTPUT_VARIABLE asan_runtime OUTPUT_STRIP_TRAILING_WHITESPACE)
+  set(pty_preload "${asan_runtime}:${pty_preload}")
+endif()
 scanrig_test(serial_tests LABEL drivers
   SOURCES drivers/test_serial_pty.cpp
   LIBS scanrig_drivers scanrig_sim
-  ENVIRONMENT "LD_PRELOAD=$<TARGET_FILE:pty_shim>"
-              "ASAN_OPTIONS=verify_asan_link_order=0:detect_leaks=1:abort_on_error=1")
+  ENVIRONMENT "LD_PRELOAD=${pty_preload}")
 add_dependencies(serial_tests pty_shim)
 scanrig_test(config_tests LABEL unit
   SOURCES config/test_rig_config.cpp

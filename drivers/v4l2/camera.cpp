@@ -171,14 +171,31 @@ class V4l2Camera final : public Camera {
     if (sys_.ioctl(fd_, VIDIOC_S_FMT, &fmt) != 0) return failed("S_FMT");
     if (sys_.ioctl(fd_, VIDIOC_G_FMT, &fmt) != 0) return failed("G_FMT");
     // The driver adjusts what it cannot do; a photo of another size would
-    // not match the camera model, so that is an error.
+    // not match the camera model, so that is an error, listing the sizes.
     if (fmt.fmt.pix.pixelformat != want || int(fmt.fmt.pix.width) != wanted_.width ||
-        int(fmt.fmt.pix.height) != wanted_.height)
+        int(fmt.fmt.pix.height) != wanted_.height) {
+      std::string sizes;
+      for (uint32_t i = 0; i < 64; ++i) {
+        v4l2_frmsizeenum fs{};
+        fs.index = i;
+        fs.pixel_format = want;
+        if (sys_.ioctl(fd_, VIDIOC_ENUM_FRAMESIZES, &fs) != 0) break;
+        if (fs.type != V4L2_FRMSIZE_TYPE_DISCRETE) {
+          sizes += (sizes.empty() ? "" : ", ") + std::string("any size up to ") +
+                   std::to_string(fs.stepwise.max_width) + "x" +
+                   std::to_string(fs.stepwise.max_height);
+          break;
+        }
+        sizes += (sizes.empty() ? "" : ", ") + std::to_string(fs.discrete.width) + "x" +
+                 std::to_string(fs.discrete.height);
+      }
       return fail(ErrorCode::kIo,
                   describe() + ": asked for " + fourcc_name(want) + " " +
                       std::to_string(wanted_.width) + "x" + std::to_string(wanted_.height) +
                       ", the device offers " + fourcc_name(fmt.fmt.pix.pixelformat) + " " +
-                      std::to_string(fmt.fmt.pix.width) + "x" + std::to_string(fmt.fmt.pix.height));
+                      std::to_string(fmt.fmt.pix.width) + "x" + std::to_string(fmt.fmt.pix.height) +
+                      (sizes.empty() ? "" : " (sizes: " + sizes + ")"));
+    }
     bytes_per_line_ = fmt.fmt.pix.bytesperline ? fmt.fmt.pix.bytesperline : fmt.fmt.pix.width * 2;
 
     v4l2_requestbuffers req{};

@@ -73,8 +73,10 @@ TEST(V4l2Sim, ASizeOrDeviceItCannotHaveIsAnErrorNamingBoth) {
   auto cam = make_v4l2_camera("/dev/video-sim0", dev);
   auto f = cam->open({1000, 700, PixelFormat::kMjpeg});
   ASSERT_FALSE(f);
-  EXPECT_NE(f.error().message.find("asked for MJPG 1000x700, the device offers MJPG 640x480"),
-            std::string::npos)
+  EXPECT_NE(
+      f.error().message.find(
+          "asked for MJPG 1000x700, the device offers MJPG 640x480 (sizes: 640x480, 320x240)"),
+      std::string::npos)
       << f.error().message;
   EXPECT_EQ(dev.open_fds(), 0) << "a failed open must not keep the device";
   auto other = make_v4l2_camera("/dev/video7", dev)->open({640, 480, PixelFormat::kMjpeg});
