@@ -93,31 +93,45 @@ Score score(const Scan& scan, const cv::Mat& truth, const TextureResult& r) {
 }
 
 // Seen cells that the true camera cannot see (something more than 15 cm
-// nearer on the ray): colour taken from an occluder.
-int occlusion_violations(const sim::Scene& scene, const Scan& scan, const TextureBuilder& b,
-                         const std::vector<OpenCvCamera>& truth_of_layer) {
-  int bad = 0;
+// nearer on the ray): colour taken from an occluder. And the other way:
+// cells declared hidden that the true camera sees (nothing nearer by more
+// than 5 cm), colour lost to a too careful Z-buffer.
+struct Visibility {
+  int violations = 0;    // seen but occluded
+  int false_hidden = 0;  // hidden but in view
+  int hidden = 0;        // all hidden cells with a return, inside the photo
+};
+
+Visibility check_visibility(const sim::Scene& scene, const Scan& scan, const TextureBuilder& b,
+                            const std::vector<OpenCvCamera>& truth_of_layer) {
+  Visibility v;
   const auto& layers = b.layers();
   for (size_t i = 0; i < layers.size(); ++i) {
     const PhotoLayer& l = layers[i];
     const Eigen::Vector3f centre = truth_of_layer[i].centre_laser().cast<float>();
     for (int y = 0; y < l.box.height; ++y)
       for (int x = 0; x < l.box.width; ++x) {
-        if (!l.seen(y, x)) continue;
-        const cv::Vec3f v = scan.xyz_m(l.box.y + y, l.box.x + x);
-        const Eigen::Vector3f X(v[0], v[1], v[2]);
+        const int r = l.box.y + y, c = l.box.x + x;
+        const bool seen = l.seen(y, x);
+        if (!seen && !(l.inside(y, x) && scan.valid(r, c))) continue;
+        const cv::Vec3f p = scan.xyz_m(r, c);
+        const Eigen::Vector3f X(p[0], p[1], p[2]);
         const float d = (X - centre).norm();
         const auto hit = scene.intersect(centre, (X - centre) / d);
-        if (hit && hit->t < d - 0.15f) {
-          ++bad;
-          if (std::getenv("TEXTURE_BENCH_DEBUG"))
-            std::fprintf(stderr, "violation layer %zu cell %d,%d range %.2f hidden by %.2f m\n", i,
-                         l.box.y + y, l.box.x + x, scan.range_m(l.box.y + y, l.box.x + x),
-                         d - hit->t);
+        if (seen) {
+          if (hit && hit->t < d - 0.15f) {
+            ++v.violations;
+            if (std::getenv("TEXTURE_BENCH_DEBUG"))
+              std::fprintf(stderr, "violation layer %zu cell %d,%d range %.2f hidden by %.2f m\n",
+                           i, r, c, scan.range_m(r, c), d - hit->t);
+          }
+        } else {
+          ++v.hidden;
+          v.false_hidden += !hit || hit->t >= d - 0.05f;
         }
       }
   }
-  return bad;
+  return v;
 }
 
 }  // namespace
@@ -147,7 +161,7 @@ int main(int argc, char** argv) {
 
   std::map<std::string, std::vector<Score>> scores;  // "source/config"
   std::map<std::string, std::vector<double>> zbuf_s, reproj_s;
-  std::map<std::string, int> violations, layers_used, photos_total;
+  std::map<std::string, int> violations, false_hidden, hidden_cells, layers_used, photos_total;
   nlohmann::json per_station = nlohmann::json::array();
   nlohmann::json memory = nlohmann::json::array();
   for (int k = 0; k < stations; ++k) {
@@ -185,14 +199,19 @@ int main(int argc, char** argv) {
         }
         if (builder.layers().size() > before) truth_of_layer.push_back(shot.truth);
       }
-      const int viol = occlusion_violations(scene, st.scan, builder, truth_of_layer);
+      const Visibility vis = check_visibility(scene, st.scan, builder, truth_of_layer);
+      const int viol = vis.violations;
       violations[src] += viol;
+      false_hidden[src] += vis.false_hidden;
+      hidden_cells[src] += vis.hidden;
       layers_used[src] += static_cast<int>(builder.layers().size());
       photos_total[src] += photos;
       nlohmann::json js = {{"station", so.seed},
                            {"cameras", src},
                            {"photos_used", builder.layers().size()},
-                           {"occlusion_violations", viol}};
+                           {"occlusion_violations", viol},
+                           {"false_hidden", vis.false_hidden},
+                           {"hidden", vis.hidden}};
       for (const Config& c : configs) {
         TextureOptions o = opt;
         o.blend = c.mode;
@@ -315,8 +334,10 @@ int main(int argc, char** argv) {
   for (const std::string& src : sources)
     std::printf(
         "%-10s photos textured %d of %d; seen cells the true camera cannot see "
-        "(occluded by > 15 cm): %d\n",
-        src.c_str(), layers_used[src], photos_total[src], violations[src]);
+        "(occluded by > 15 cm): %d;\n%-10s cells declared hidden: %d, of which the true camera "
+        "sees (nothing nearer by 5 cm) %d\n",
+        src.c_str(), layers_used[src], photos_total[src], violations[src], "", hidden_cells[src],
+        false_hidden[src]);
   if (!zbuf_s["truth"].empty())
     std::printf(
         "\nPer photo (median over stations): Z-buffer %.3f s, re-projection %.3f s "
@@ -338,6 +359,8 @@ int main(int argc, char** argv) {
     std::printf("(paper Table 1b: blending of 12 photos on a Pentium III 850 MHz)\n");
   }
   summary["occlusion_violations"] = violations;
+  summary["false_hidden"] = false_hidden;
+  summary["hidden"] = hidden_cells;
   summary["memory"] = memory;
   std::ofstream(json_path) << nlohmann::json{{"summary", summary}, {"stations", per_station}}.dump(
                                   1)

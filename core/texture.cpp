@@ -203,9 +203,15 @@ TextureGrid make_texture_grid(const Scan& scan, int zoom, const SurfaceOptions& 
 namespace {
 
 // The Z-buffer with `margin` extra pixels on every side.
+// The 8 neighbours of a cell, as (row, column) steps; bit k of an edge mask.
+constexpr int kNeighbour[8][2] = {{-1, -1}, {-1, 0}, {-1, 1}, {0, -1},
+                                  {0, 1},   {1, -1}, {1, 0},  {1, 1}};
+
 cv::Mat_<float> rasterise_depth(const Scan& scan, const std::vector<std::array<int, 3>>& triangles,
-                                const std::vector<float>& outline, int grow_px,
-                                const OpenCvCamera& camera, int scale, int margin) {
+                                const std::vector<float>& outline,
+                                const std::vector<uint8_t>& shadow, const OpenCvCamera& camera,
+                                const ZbufferOptions& o, int margin) {
+  const int scale = std::max(1, o.scale), grow_px = o.grow_px;
   const int W0 = (camera.width + scale - 1) / scale, H0 = (camera.height + scale - 1) / scale;
   const int W = W0 + 2 * margin, H = H0 + 2 * margin;
   const Projector proj{camera, 1.3 * camera.max_ideal_radius()};
@@ -279,39 +285,76 @@ cv::Mat_<float> rasterise_depth(const Scan& scan, const std::vector<std::array<i
   // taken for visible. (Widening every surface instead would make sloping
   // ones hide themselves.)
   const int g = std::max(0, grow_px);
-  auto disc = [&](float xf, float yf, float z) {
+  auto disc = [&](float xf, float yf, float z, int rad) {
     const int x0 = static_cast<int>(std::lround(xf)), y0 = static_cast<int>(std::lround(yf));
-    for (int dy = -g; dy <= g; ++dy)
-      for (int dx = -g; dx <= g; ++dx) {
+    for (int dy = -rad; dy <= rad; ++dy)
+      for (int dx = -rad; dx <= rad; ++dx) {
         const int x = x0 + dx, y = y0 + dy;
-        if (dx * dx + dy * dy > g * g + g || x < 0 || y < 0 || x >= W || y >= H) continue;
+        if (dx * dx + dy * dy > rad * rad + rad || x < 0 || y < 0 || x >= W || y >= H) continue;
         zb(y, x) = std::min(zb(y, x), z);
       }
   };
-  if (outline.size() == px.size())
+  if (outline.size() == px.size() && g > 0)
+    for (size_t i = 0; i < px.size(); ++i)
+      if (outline[i] > 0 && !std::isnan(px[i][2])) disc(px[i][0], px[i][1], px[i][2], g);
+  // The scanner saw nothing past a near edge: what is there is unknown, and
+  // may be the occluder's unscanned side (a ledge's underside). Per edge of
+  // a `shadow` cell the surface may go on as far as the far neighbour's
+  // ray; and a beam from the return out to that neighbour's range bounds
+  // the shadow. Drawn, both hide from the camera what lies behind them. They
+  // are thin (one pixel: wider ones would hide the cells beside an oblique
+  // surface) and sampled no farther apart than that in the image, and than
+  // the visibility tolerance in depth, since a beam seen end-on (from a
+  // camera just above the scanner) hides by its near part.
+  const int br = std::min(std::max(g, 1), o.beam_px);
+  auto to_px = [&](const Eigen::Vector3d& P, float& x, float& y, float& z) {
+    double u, v, d;
+    if (!proj(cv::Vec3f(float(P.x()), float(P.y()), float(P.z())), u, v, d)) return false;
+    x = float((u + 0.5) / scale - 0.5 + margin);
+    y = float((v + 0.5) / scale - 0.5 + margin);
+    z = float(d);
+    return true;
+  };
+  // A thin line from P0 to P1 (points in the laser frame).
+  auto line = [&](const Eigen::Vector3d& P0, const Eigen::Vector3d& P1, double step_m) {
+    float x0, y0, z0, x1, y1, z1;
+    if (!to_px(P0, x0, y0, z0) || !to_px(P1, x1, y1, z1)) return;
+    const double len = std::hypot(x1 - x0, y1 - y0), depth = (P1 - P0).norm();
+    const int steps = std::clamp(
+        static_cast<int>(std::ceil(std::max(len / std::max(br, 1), depth / step_m))), 1, 64);
+    for (int k = 0; k <= steps; ++k) {
+      float x, y, z;
+      if (to_px(P0 + (P1 - P0) * (double(k) / steps), x, y, z)) disc(x, y, z, br);
+    }
+  };
+  auto direction = [&](int r, int c) {
+    if (scan.valid(r, c)) {
+      const cv::Vec3f v = scan.xyz_m(r, c);
+      return Eigen::Vector3d(v[0], v[1], v[2]).normalized();
+    }
+    const double az = scan.azimuth_rad(r, c), el = scan.elevation_rad(r, c);
+    return Eigen::Vector3d(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az), std::sin(el));
+  };
+  if (shadow.size() == px.size())
     for (size_t i = 0; i < px.size(); ++i) {
-      if (outline[i] <= 0 || std::isnan(px[i][2])) continue;
-      if (g > 0) disc(px[i][0], px[i][1], px[i][2]);
-      // The scanner saw nothing behind a near edge: what is there is
-      // unknown, and may be the occluder's unscanned side. The edge's beam
-      // from the near return out to the far neighbour's range bounds that
-      // shadow; drawn, it hides from a camera what lies behind it.
+      if (!shadow[i] || std::isnan(px[i][2])) continue;
       const int r = static_cast<int>(i / scan.cols), c = static_cast<int>(i % scan.cols);
-      const float near = scan.range_m(r, c), far = std::min(outline[i], 4 * near);
-      if (far <= near * 1.02f) continue;
-      const cv::Vec3f X = scan.xyz_m(r, c);
-      double u1, v1, z1;
-      if (!proj(X * (far / near), u1, v1, z1)) continue;
-      const float len = std::hypot(float((u1 + 0.5) / scale - 0.5 + margin) - px[i][0],
-                                   float((v1 + 0.5) / scale - 0.5 + margin) - px[i][1]);
-      const int steps = std::clamp(static_cast<int>(std::ceil(len / std::max(1, g))), 1, 32);
-      for (int k = 1; k <= steps; ++k) {
-        const float t = near + (far - near) * k / steps;
-        double u, v, z;
-        if (!proj(X * (t / near), u, v, z)) continue;
-        disc(float((u + 0.5) / scale - 0.5 + margin), float((v + 0.5) / scale - 0.5 + margin),
-             float(z));
+      const double near = scan.range_m(r, c);
+      const double step_m = o.depth_step_rel * near + o.depth_step_m;
+      const Eigen::Vector3d dA = direction(r, c), A = near * dA;
+      double far = near;
+      for (int k = 0; k < 8; ++k) {
+        if (!(shadow[i] & (1 << k))) continue;
+        const int rr = r + kNeighbour[k][0], cc = c + kNeighbour[k][1];
+        // The near surface ends somewhere before the far neighbour's ray:
+        // taken on as far as that ray, at its own range.
+        line(A, near * direction(rr, cc), step_m);
+        // Along the return's own ray: behind the surface if it goes on
+        // (so it hides nothing of it), in the shadow if it ends.
+        far = std::max<double>(far, scan.range_m(rr, cc));
       }
+      far = std::min(far, near + o.shadow_depth_m);
+      if (far - near > step_m) line(A + dA * step_m, far * dA, step_m);
     }
   return zb;
 }
@@ -341,15 +384,44 @@ std::vector<float> surface_outline(const Scan& scan, const SurfaceOptions& optio
   return out;
 }
 
+std::vector<uint8_t> shadow_edges(const Scan& scan, const SurfaceOptions& options, double bend_rel,
+                                  double bend_m) {
+  const SurfaceTest surface(scan, options);
+  std::vector<uint8_t> out(static_cast<size_t>(scan.rows) * scan.cols, 0);
+  auto range = [&](int r, int c) {
+    return r < 0 || c < 0 || r >= scan.rows || c >= scan.cols || !scan.valid(r, c)
+               ? -1.f
+               : scan.range_m(r, c);
+  };
+  for (int r = 0; r < scan.rows; ++r)
+    for (int c = 0; c < scan.cols; ++c) {
+      const float own = range(r, c);
+      if (own < 0) continue;
+      uint8_t bits = 0;
+      for (int k = 0; k < 8; ++k) {
+        const float far = range(r + kNeighbour[k][0], c + kNeighbour[k][1]);
+        if (far <= own || surface.joined(own, far)) continue;
+        // A plane seen obliquely makes ranges grow steadily; an edge bends
+        // them. Where the cell on the other side is known, the step must
+        // exceed that side's by more than the noise allows.
+        const float back = range(r - kNeighbour[k][0], c - kNeighbour[k][1]);
+        if (back >= 0 && (far - own) - (own - back) <= bend_rel * own + bend_m) continue;
+        bits |= uint8_t(1 << k);
+      }
+      out[static_cast<size_t>(r) * scan.cols + c] = bits;
+    }
+  return out;
+}
+
 cv::Mat_<float> surface_zbuffer(const Scan& scan, const std::vector<std::array<int, 3>>& triangles,
-                                const std::vector<float>& outline, const OpenCvCamera& camera,
-                                int scale, int grow_px) {
-  scale = std::max(1, scale);
+                                const std::vector<float>& outline,
+                                const std::vector<uint8_t>& shadow, const OpenCvCamera& camera,
+                                const ZbufferOptions& options) {
   // The buffer reaches beyond the frame: an occluder just outside the photo
   // still hides what is just inside it.
-  const int margin = std::max(0, grow_px) + 2;
+  const int margin = std::max(0, options.grow_px) + 2;
   const cv::Mat_<float> raw =
-      rasterise_depth(scan, triangles, outline, grow_px, camera, scale, margin);
+      rasterise_depth(scan, triangles, outline, shadow, camera, options, margin);
   return raw(cv::Rect(margin, margin, raw.cols - 2 * margin, raw.rows - 2 * margin)).clone();
 }
 
@@ -367,6 +439,7 @@ TextureBuilder::TextureBuilder(const Scan& scan, const TextureOptions& options)
   all.noise_margin_m = 1e30;
   occluders_ = triangulate_grid(scan, all);
   outline_ = surface_outline(scan, options_.surface);
+  shadow_ = shadow_edges(scan, options_.shadow, options_.shadow_bend_rel, options_.shadow_bend_m);
   beam_spacing_ = beam_spacing_rad(scan);
   times_.grid_s = since(t0);
 }
@@ -400,7 +473,13 @@ Result<void> TextureBuilder::add_photo(const std::string& name, const cv::Mat& b
   auto t0 = Clock::now();
   // Surfaces widened by half a cell plus a pixel of rounding.
   const int grow = static_cast<int>(std::ceil(0.5 * footprint / zscale + 1.0));
-  const cv::Mat_<float> zb = surface_zbuffer(scan_, occluders_, outline_, camera, zscale, grow);
+  ZbufferOptions zo;
+  zo.scale = zscale;
+  zo.grow_px = grow;
+  zo.depth_step_rel = float(options_.occlusion_tolerance_rel);
+  zo.depth_step_m = float(options_.occlusion_tolerance_m);
+  zo.shadow_depth_m = float(options_.shadow_depth_m);
+  const cv::Mat_<float> zb = surface_zbuffer(scan_, occluders_, outline_, shadow_, camera, zo);
   times_.zbuffer_s += since(t0);
 
   t0 = Clock::now();
@@ -662,7 +741,14 @@ cv::Mat_<cv::Vec3f> blend_layers(const std::vector<PhotoLayer>& layers, cv::Size
     lap_sum[l] = cv::Mat_<cv::Vec3f>(s, cv::Vec3f(0, 0, 0));
     w_sum[l] = cv::Mat_<float>(s, 0.f);
   }
-  std::mutex merge;
+  // Pyramids in parallel, summed in the layers' order so that the result
+  // does not depend on which thread finishes first.
+  struct Pyramid {
+    cv::Rect box;
+    std::vector<cv::Mat_<cv::Vec3f>> g;
+    std::vector<cv::Mat_<float>> m;
+  };
+  std::vector<Pyramid> pyr(n);
   parallel_for(n, 0, [&](int i) {
     const PhotoLayer& L = layers[i];
     // The layer's box widened by a block and aligned to the coarsest level.
@@ -694,7 +780,12 @@ cv::Mat_<cv::Vec3f> blend_layers(const std::vector<PhotoLayer>& layers, cv::Size
       cv::pyrUp(g[l + 1], up, g[l].size());
       g[l] -= up;  // now the Laplacian level
     }
-    std::lock_guard lock(merge);
+    pyr[i] = Pyramid{b, std::move(g), std::move(m)};
+  });
+  for (int i = 0; i < n; ++i) {
+    const cv::Rect& b = pyr[i].box;
+    const auto& g = pyr[i].g;
+    const auto& m = pyr[i].m;
     for (int l = 0; l < levels; ++l) {
       const cv::Rect bl(b.x >> l, b.y >> l, g[l].cols, g[l].rows);
       cv::Mat_<cv::Vec3f> dst = lap_sum[l](bl);
@@ -707,7 +798,7 @@ cv::Mat_<cv::Vec3f> blend_layers(const std::vector<PhotoLayer>& layers, cv::Size
           wd(y, x) += mw;
         }
     }
-  });
+  }
   cv::Mat_<cv::Vec3f> res;
   for (int l = levels - 1; l >= 0; --l) {
     cv::Mat_<cv::Vec3f>& s = lap_sum[l];

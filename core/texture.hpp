@@ -32,6 +32,14 @@ struct TextureOptions {
   BlendMode blend = BlendMode::kMultiband;
   int zoom = 1;  // texture cells per scan cell along each axis (paper 4.1, last paragraph)
   SurfaceOptions surface;  // what joins neighbouring cells (zoom interpolation, Z-buffer mesh)
+  // A stricter test for where the scanner's view stops at an edge and a
+  // shadow beam is drawn: a step of 0.2 m at 10 m (a ledge on a wall) joins
+  // the surface above, but hides from a camera what is just beneath it.
+  SurfaceOptions shadow{70, 0.05};
+  double shadow_depth_m = 1.0;  // how far behind its edge an unscanned occluder may reach
+  // How much the range must bend at a shadow edge: about 2.5 sigma of the
+  // second difference of 25 mm range noise, plus a share of the range.
+  double shadow_bend_rel = 0.005, shadow_bend_m = 0.12;
   // A cell is seen by the camera unless the Z-buffer holds a surface nearer
   // than the cell's own depth by more than this.
   double occlusion_tolerance_rel = 0.005;
@@ -124,8 +132,9 @@ class TextureBuilder {
   TextureGrid grid_;
   std::vector<std::array<int, 3>> triangles_;  // the surface: mesh, zoom
   std::vector<std::array<int, 3>> occluders_;  // with depth jumps: the Z-buffer
-  std::vector<float> outline_;  // cells on a surface's outline: farthest neighbour's range
-  double beam_spacing_ = 0;     // radians between neighbouring beams
+  std::vector<float> outline_;   // cells on a surface's outline: farthest neighbour's range
+  std::vector<uint8_t> shadow_;  // edges under the stricter shadow test (shadow_edges)
+  double beam_spacing_ = 0;      // radians between neighbouring beams
   std::vector<PhotoLayer> layers_;
   std::vector<PhotoReport> reports_;
   TextureTimes times_;
@@ -142,15 +151,36 @@ TextureResult compose_texture(const TextureGrid& grid, std::vector<PhotoLayer> l
 // jump; 0 inside a surface.
 std::vector<float> surface_outline(const Scan& scan, const SurfaceOptions& options);
 
+struct ZbufferOptions {
+  int scale = 1;    // photo pixels per buffer pixel
+  int grow_px = 0;  // outline discs' radius, buffer pixels
+  // Shadow beams are sampled at least this often in depth (the visibility
+  // tolerance: relative to the range, plus metres).
+  float depth_step_rel = 0.005f, depth_step_m = 0.03f;
+  float shadow_depth_m = 1.0f;  // how far an unscanned occluder may reach behind its edge
+  int beam_px = 1;              // shadow beams' radius, buffer pixels
+};
+
 // The Z-buffer of the scan seen by `camera`: per pixel of the photo reduced
 // by `scale`, the smallest camera depth (metres) of the triangles covering
 // it, +inf where none. Returns are splatted too, and `outline` cells as
 // discs of `grow_px` pixels (triangles end at the outermost returns, short
-// of an object's true outline), each with its beam drawn out to the far
-// side of its depth jump (the shadow the scanner could not see into).
+// of an object's true outline). At each edge of a `shadow` cell (see
+// shadow_edges) the surface is drawn on for half a cell, and from there a
+// beam towards the far neighbour's range, at most `shadow_depth_m` deep:
+// the shadow the scanner could not see into.
 cv::Mat_<float> surface_zbuffer(const Scan& scan, const std::vector<std::array<int, 3>>& triangles,
-                                const std::vector<float>& outline, const OpenCvCamera& camera,
-                                int scale, int grow_px);
+                                const std::vector<float>& outline,
+                                const std::vector<uint8_t>& shadow, const OpenCvCamera& camera,
+                                const ZbufferOptions& options);
+
+// Per cell, a bit for each of its 8 neighbours (row-major from the top left)
+// that is farther away across a depth jump under `options`, where the range
+// also bends there: the step exceeds the step from the neighbour on the
+// other side by more than `bend_rel` x range + `bend_m` (a plane seen
+// obliquely has steady steps; an occluding edge does not).
+std::vector<uint8_t> shadow_edges(const Scan& scan, const SurfaceOptions& options, double bend_rel,
+                                  double bend_m);
 
 Photometric estimate_photometric(const std::vector<PhotoLayer>& layers, bool exposure,
                                  bool vignetting);

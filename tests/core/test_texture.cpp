@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 #include <opencv2/imgcodecs.hpp>
+#include <random>
 #include <sstream>
 
 #include "core/mesh.hpp"
@@ -150,6 +151,89 @@ TEST(Texture, ZBufferKeepsOccludersColourOffWhatTheyHide) {
   EXPECT_GT(bad_direct, 200) << "the scene must have occlusions for this test to mean anything";
   EXPECT_GT(seen, seen_direct * 9 / 10);
   EXPECT_LE(bad, seen / 20000) << bad << " of " << seen;
+}
+
+// A wall 10 m away with a ledge 0.25 m proud of it, scanned at the
+// LMS-Z210's beam spacing, and a camera 0.5 m above the scanner: the step
+// is within what one oblique surface could make (the mesh joins it), yet
+// the camera looks under the ledge at wall the scanner saw, a band about
+// 0.5 x 0.25 / 10 m tall. The ledge's underside slopes along the wall so
+// that some columns have a cell in that band. Those cells must not take
+// the ledge's colour. (Here the mesh and the outline already hide them; the
+// farmhouse cases that needed the shadow edges are in bench/texture.)
+TEST(Texture, ZBufferHidesWhatALedgeCoversFromACameraAboveTheScanner) {
+  const int rows = 40, cols = 20;
+  const double spacing = 0.0031;  // rad, 333 deg over 1850 lines
+  const double x_wall = 10, x_ledge = 9.75, z_lo = -0.62, z_hi = -0.50;
+  // The first hit along a ray from `o` in direction `d` (unit): wall or ledge.
+  auto bottom = [&](double y) { return z_lo + 0.1 * y; };
+  auto hit = [&](const Eigen::Vector3d& o, const Eigen::Vector3d& d) {
+    double t = (x_wall - o.x()) / d.x();
+    const double t_front = (x_ledge - o.x()) / d.x();
+    const Eigen::Vector3d f = o + t_front * d;
+    if (f.z() >= bottom(f.y()) && f.z() <= z_hi) return t_front;  // the ledge's face
+    // Its underside (a plane z = bottom(y)), between the face and the wall.
+    const double tz = (z_lo + 0.1 * o.y() - o.z()) / (d.z() - 0.1 * d.y());
+    const Eigen::Vector3d u = o + tz * d;
+    if (tz > 0 && u.x() >= x_ledge && u.x() <= x_wall) t = std::min(t, tz);
+    return t;
+  };
+  Scan s = Scan::allocate(rows, cols);
+  std::mt19937 g(7);
+  std::normal_distribution<double> noise(0, 0.025);  // the LMS-Z210's range noise
+  cv::Mat_<cv::Vec3d> truth(rows, cols);             // the surface without the noise
+  for (int r = 0; r < rows; ++r)
+    for (int c = 0; c < cols; ++c) {
+      const double az = spacing * (cols / 2 - c), el = -0.01 - spacing * r;
+      s.azimuth_rad(r, c) = float(az);
+      s.elevation_rad(r, c) = float(el);
+      const Eigen::Vector3d d(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az),
+                              std::sin(el));
+      const Eigen::Vector3d q = d * hit(Eigen::Vector3d::Zero(), d);
+      truth(r, c) = cv::Vec3d(q.x(), q.y(), q.z());
+      const double t = hit(Eigen::Vector3d::Zero(), d) + noise(g);
+      const Eigen::Vector3d p = d * t;
+      s.xyz_m(r, c) = cv::Vec3f(float(p.x()), float(p.y()), float(p.z()));
+      s.range_m(r, c) = float(t);
+      s.reflectance(r, c) = 0.5f;
+      s.valid(r, c) = 1;
+    }
+  OpenCvCamera cam;
+  cam.width = 120;
+  cam.height = 220;
+  const double f = 4.4 / spacing;  // a cell is 4.4 pixels, as the paper's photos
+  cam.K << f, 0, 60, 0, f, -100, 0, 0, 1;
+  cam.R << 0, -1, 0, 0, 0, -1, 1, 0, 0;  // looking along +x, image y down
+  const Eigen::Vector3d centre(0, 0, 0.5);
+  cam.t = -cam.R * centre;
+  struct Count {
+    int wrong = 0, hidden = 0, visible = 0, visible_seen = 0;
+  };
+  auto run = [&](const TextureOptions& o) {
+    TextureBuilder b(s, o);
+    EXPECT_TRUE(
+        b.add_photo("above", cv::Mat(cam.height, cam.width, CV_8UC3, cv::Scalar::all(128)), cam));
+    Count n;
+    if (b.layers().size() != 1) return n;
+    const PhotoLayer& l = b.layers()[0];
+    for (int y = 0; y < l.box.height; ++y)
+      for (int x = 0; x < l.box.width; ++x) {
+        if (!l.inside(y, x)) continue;
+        const cv::Vec3d v = truth(l.box.y + y, l.box.x + x);
+        const Eigen::Vector3d X(v[0], v[1], v[2]);
+        const double d = (X - centre).norm();
+        const bool covered = hit(centre, (X - centre) / d) < d - 0.05;
+        n.hidden += covered;
+        n.visible += !covered;
+        n.visible_seen += !covered && l.seen(y, x);
+        n.wrong += covered && l.seen(y, x);
+      }
+    return n;
+  };
+  const Count n = run({});
+  EXPECT_GT(n.hidden, 4) << "the camera must look under the ledge for this test to mean anything";
+  EXPECT_EQ(n.wrong, 0) << "of " << n.hidden << " wall cells under the ledge";
+  EXPECT_GT(n.visible_seen, n.visible * 9 / 10);
 }
 
 double mae_covered(const Scan& scan, const cv::Mat& truth, const TextureResult& r,
