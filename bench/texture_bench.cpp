@@ -257,11 +257,20 @@ int main(int argc, char** argv) {
           std::snprintf(name, sizeof name, "/st/photos/%02d.png", p);
           args.push_back(dir + name);
         }
-        for (BlendMode m : {BlendMode::kAverage, BlendMode::kRectangular, BlendMode::kWeighted,
-                            BlendMode::kMultiband}) {
+        // Each mode at the scan's resolution, then the default (multiband)
+        // zoomed to the photos' resolution (paper 4.1, last paragraph).
+        struct Run {
+          BlendMode mode;
+          int zoom;
+        };
+        for (const Run run : {Run{BlendMode::kAverage, 1}, Run{BlendMode::kRectangular, 1},
+                              Run{BlendMode::kWeighted, 1}, Run{BlendMode::kMultiband, 1},
+                              Run{BlendMode::kMultiband, 2}, Run{BlendMode::kMultiband, 4}}) {
+          const BlendMode m = run.mode;
           std::vector<std::string> a = args;
-          for (std::string x : {std::string("--blend"), std::string(blend_mode_name(m)),
-                                std::string("-o"), dir + "/out"})
+          for (std::string x :
+               {std::string("--blend"), std::string(blend_mode_name(m)), std::string("--zoom"),
+                std::to_string(run.zoom), std::string("-o"), dir + "/out"})
             a.push_back(x);
           const auto t0 = Clock::now();
           const pid_t pid = fork();
@@ -287,6 +296,7 @@ int main(int argc, char** argv) {
                         j["times_s"]["blending"].get<double>();
           }
           memory.push_back({{"mode", blend_mode_name(m)},
+                            {"zoom", run.zoom},
                             {"exit", WIFEXITED(status) ? WEXITSTATUS(status) : -1},
                             {"peak_rss_mib", ru.ru_maxrss / 1024.0},
                             {"total_s", wall},
@@ -348,14 +358,14 @@ int main(int argc, char** argv) {
         "\n`scanrig texture`, 12 photos of station 2000, true cameras (the whole command: "
         "reading,\nre-projection, compensation, blending, writing the texture and the "
         "three models):\n");
-    std::printf("%-12s %10s %20s %14s %6s %12s\n", "blending", "blend s", "scanrig texture s",
-                "peak RSS MiB", "exit", "paper s");
-    const char* paper[] = {"4", "5", "88", "-"};
+    std::printf("%-12s %5s %10s %20s %14s %6s %12s\n", "blending", "zoom", "blend s",
+                "scanrig texture s", "peak RSS MiB", "exit", "paper s");
+    const char* paper[] = {"4", "5", "88", "-", "-", "-"};
     int i = 0;
     for (const auto& m : memory)
-      std::printf("%-12s %10.3f %20.2f %14.0f %6d %12s\n", m["mode"].get<std::string>().c_str(),
-                  m["blend_s"].get<double>(), m["total_s"].get<double>(),
-                  m["peak_rss_mib"].get<double>(), m["exit"].get<int>(), paper[std::min(i++, 3)]);
+      std::printf("%-12s %5d %10.3f %20.2f %14.0f %6d %12s\n", m["mode"].get<std::string>().c_str(),
+                  m["zoom"].get<int>(), m["blend_s"].get<double>(), m["total_s"].get<double>(),
+                  m["peak_rss_mib"].get<double>(), m["exit"].get<int>(), paper[std::min(i++, 5)]);
     std::printf("(paper Table 1b: blending of 12 photos on a Pentium III 850 MHz)\n");
   }
   summary["occlusion_violations"] = violations;
