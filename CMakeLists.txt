@@ -47,6 +47,7 @@ add_subdirectory(config)
 add_subdirectory(drivers)
 add_subdirectory(simulators)
 add_subdirectory(tools)
+add_subdirectory(daemon)
 
 if(SCANRIG_BUILD_TESTS)
   enable_testing()

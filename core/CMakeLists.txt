@@ -10,6 +10,7 @@ add_library(scanrig_core
   ptx.cpp
   mesh.cpp
   texture.cpp
+  crc32.cpp
 )
 target_include_directories(scanrig_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(scanrig_core

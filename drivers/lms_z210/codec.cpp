@@ -4,6 +4,8 @@
 #include <charconv>
 #include <cstring>
 
+#include "core/crc32.hpp"
+
 namespace scanrig::lms {
 
 namespace {
@@ -11,19 +13,6 @@ namespace {
 constexpr uint8_t kSync0 = 0xA5, kSync1 = 0x5A, kTypeLine = 0x4C, kVersion = 2;
 constexpr uint8_t kFlagResent = 1;
 constexpr size_t kMaxAscii = 256;
-
-const std::array<uint32_t, 256>& crc_table() {
-  static const std::array<uint32_t, 256> t = [] {
-    std::array<uint32_t, 256> a{};
-    for (uint32_t i = 0; i < 256; ++i) {
-      uint32_t c = i;
-      for (int k = 0; k < 8; ++k) c = c & 1 ? 0xEDB88320u ^ (c >> 1) : c >> 1;
-      a[i] = c;
-    }
-    return a;
-  }();
-  return t;
-}
 
 template <class T>
 void put(std::vector<uint8_t>& out, T v) {
@@ -57,13 +46,6 @@ bool message_form(const std::string& t) {
 }
 
 }  // namespace
-
-uint32_t crc32(std::span<const uint8_t> bytes) {
-  const auto& t = crc_table();
-  uint32_t c = 0xFFFFFFFFu;
-  for (uint8_t b : bytes) c = t[(c ^ b) & 0xFF] ^ (c >> 8);
-  return c ^ 0xFFFFFFFFu;
-}
 
 size_t point_bytes(uint8_t mask) {
   return 4 + (mask & kAmplitude ? 2 : 0) + (mask & kLineAngle ? 4 : 0) + (mask & kQuality ? 1 : 0);

@@ -101,6 +101,4 @@ class Decoder {
   DecoderStats stats_;
 };
 
-uint32_t crc32(std::span<const uint8_t> bytes);
-
 }  // namespace scanrig::lms
