@@ -4,9 +4,15 @@
 
 #include <cmath>
 #include <fstream>
+#include <functional>
+#include <optional>
 #include <set>
 #include <sstream>
 #include <stdexcept>
+
+#include "drivers/camera.hpp"
+#include "drivers/gpio.hpp"
+#include "drivers/transport.hpp"
 
 namespace scanrig {
 
@@ -92,6 +98,25 @@ class TableReader {
     }
   }
 
+  void text(const std::string& key, std::string& out,
+            const std::function<std::optional<std::string>(const std::string&)>& check = {}) {
+    const toml::node* n = find(key);
+    if (!n) return;
+    const auto* v = n->as_string();
+    if (!v) error(*n, key, "must be a string");
+    if (check)
+      if (auto why = check(v->get())) error(*n, key, *why);
+    out = v->get();
+  }
+
+  void boolean(const std::string& key, bool& out) {
+    const toml::node* n = find(key);
+    if (!n) return;
+    const auto* v = n->as_boolean();
+    if (!v) error(*n, key, "must be true or false");
+    out = v->get();
+  }
+
   void finish() const {
     for (const auto& [k, v] : table_) {
       const std::string key(k.str());
@@ -153,6 +178,86 @@ RigConfig parse_tables(const toml::table& root, const std::string& file) {
     r.numbers("pan_deg", c.plan.pan_deg, 1, 1000, -720, 720);
     r.finish();
   }
+  auto one_of = [](std::initializer_list<const char*> names) {
+    return [names](const std::string& v) -> std::optional<std::string> {
+      std::string list;
+      for (const char* n : names) {
+        if (v == n) return std::nullopt;
+        list += std::string(list.empty() ? "" : ", ") + n;
+      }
+      return "'" + v + "' is not one of " + list;
+    };
+  };
+  auto error_of = [](auto parsed) -> std::optional<std::string> {
+    if (parsed) return std::nullopt;
+    return parsed.error().message;
+  };
+  if (const toml::table* t = section("link")) {
+    TableReader r(*t, "link.", file);
+    r.text("transport", c.link.transport, one_of({"tcp", "serial"}));
+    r.text("address", c.link.address,
+           [&](const std::string& v) { return error_of(parse_tcp_address(v)); });
+    r.text("device", c.link.device, [](const std::string& v) -> std::optional<std::string> {
+      if (v.empty() || v[0] != '/') return "must be an absolute path";
+      return std::nullopt;
+    });
+    r.integer("baud", c.link.baud, 50, 4000000);
+    r.integer("data_bits", c.link.data_bits, 5, 8);
+    r.text("parity", c.link.parity,
+           [&](const std::string& v) { return error_of(parse_parity(v)); });
+    r.integer("stop_bits", c.link.stop_bits, 1, 2);
+    r.text("flow", c.link.flow, [&](const std::string& v) { return error_of(parse_flow(v)); });
+    r.finish();
+  }
+  if (const toml::table* t = section("camera_device")) {
+    TableReader r(*t, "camera_device.", file);
+    r.text("device", c.camera_device.device);
+    r.text("pixel_format", c.camera_device.pixel_format,
+           [&](const std::string& v) { return error_of(parse_pixel_format(v)); });
+    r.number("exposure_us", c.camera_device.exposure_us, 0, 10e6);
+    r.number("gain", c.camera_device.gain, -1, 1e6);
+    r.text("trigger", c.camera_device.trigger, one_of({"grab", "gpio"}));
+    r.integer("timeout_ms", c.camera_device.timeout_ms, 10, 600000);
+    r.finish();
+  }
+  if (const toml::table* t = section("gpio")) {
+    TableReader r(*t, "gpio.", file);
+    auto led = [&](const std::string& v) { return error_of(parse_led_pattern(v)); };
+    r.text("chip", c.gpio.chip);
+    r.text("trigger_line", c.gpio.trigger_line);
+    r.text("led_line", c.gpio.led_line);
+    r.boolean("trigger_active_low", c.gpio.trigger_active_low);
+    r.boolean("led_active_low", c.gpio.led_active_low);
+    r.integer("trigger_pulse_us", c.gpio.trigger_pulse_us, 1, 1000000);
+    r.text("led_idle", c.gpio.led_idle, led);
+    r.text("led_scanning", c.gpio.led_scanning, led);
+    r.text("led_error", c.gpio.led_error, led);
+    r.finish();
+  }
+  if (const toml::table* t = section("storage")) {
+    TableReader r(*t, "storage.", file);
+    r.text("path", c.storage.path, [](const std::string& v) -> std::optional<std::string> {
+      if (v.empty() || v[0] != '/') return "must be an absolute path";
+      return std::nullopt;
+    });
+    r.text("fsync", c.storage.fsync, one_of({"never", "record", "interval"}));
+    r.integer("fsync_interval_ms", c.storage.fsync_interval_ms, 1, 3600000);
+    r.finish();
+  }
+  if (const toml::table* t = section("control")) {
+    TableReader r(*t, "control.", file);
+    r.text("socket", c.control.socket, [](const std::string& v) -> std::optional<std::string> {
+      if (v.empty() || v[0] != '/') return "must be an absolute path";
+      if (v.size() > 107) return "is longer than a Unix socket path may be (107 bytes)";
+      return std::nullopt;
+    });
+    r.text("group", c.control.group);
+    r.integer("threads", c.control.threads, 0, 256);
+    r.finish();
+  }
+  if (c.camera_device.trigger == "gpio" && c.gpio.trigger_line.empty())
+    throw ConfigError(file +
+                      ": key 'camera_device.trigger' is gpio but 'gpio.trigger_line' is empty");
   top.finish();
   return c;
 }
@@ -202,9 +307,67 @@ std::string format_rig_config(const RigConfig& c) {
   o << "pitch_deg = " << c.mount.pitch_deg << "   # + tilts it up\n";
   o << "roll_deg = " << c.mount.roll_deg << "    # about the optical axis; 90 = on its side\n\n";
   o << "[plan]\n";
-  o << "pan_deg = [";
-  for (size_t i = 0; i < c.plan.pan_deg.size(); ++i) o << (i ? ", " : "") << c.plan.pan_deg[i];
-  o << "]\n";
+  if (c.plan.pan_deg.empty()) {
+    o << "# pan_deg = [...]   # head angles of the photos (none planned)\n";
+  } else {
+    o << "pan_deg = [";
+    for (size_t i = 0; i < c.plan.pan_deg.size(); ++i) o << (i ? ", " : "") << c.plan.pan_deg[i];
+    o << "]\n";
+  }
+  auto q = [](const std::string& v) {
+    std::string out = "\"";
+    for (char ch : v) {
+      if (ch == '"' || ch == '\\') out += '\\';
+      out += ch;
+    }
+    return out + "\"";
+  };
+  auto b = [](bool v) { return v ? "true" : "false"; };
+  const RigConfig d;
+  if (!(c.link == d.link)) {
+    o << "\n[link]   # how the daemon reaches the scanner\n";
+    o << "transport = " << q(c.link.transport) << "   # tcp | serial\n";
+    o << "address = " << q(c.link.address) << "\n";
+    o << "device = " << q(c.link.device) << "\n";
+    o << "baud = " << c.link.baud << "\n";
+    o << "data_bits = " << c.link.data_bits << "\n";
+    o << "parity = " << q(c.link.parity) << "\n";
+    o << "stop_bits = " << c.link.stop_bits << "\n";
+    o << "flow = " << q(c.link.flow) << "\n";
+  }
+  if (!(c.camera_device == d.camera_device)) {
+    o << "\n[camera_device]\n";
+    o << "device = " << q(c.camera_device.device) << "\n";
+    o << "pixel_format = " << q(c.camera_device.pixel_format) << "   # mjpeg | yuyv\n";
+    o << "exposure_us = " << c.camera_device.exposure_us << "   # 0: automatic\n";
+    o << "gain = " << c.camera_device.gain << "   # -1: the device's default\n";
+    o << "trigger = " << q(c.camera_device.trigger) << "   # grab | gpio\n";
+    o << "timeout_ms = " << c.camera_device.timeout_ms << "\n";
+  }
+  if (!(c.gpio == d.gpio)) {
+    o << "\n[gpio]\n";
+    o << "chip = " << q(c.gpio.chip) << "\n";
+    o << "trigger_line = " << q(c.gpio.trigger_line) << "\n";
+    o << "led_line = " << q(c.gpio.led_line) << "\n";
+    o << "trigger_active_low = " << b(c.gpio.trigger_active_low) << "\n";
+    o << "led_active_low = " << b(c.gpio.led_active_low) << "\n";
+    o << "trigger_pulse_us = " << c.gpio.trigger_pulse_us << "\n";
+    o << "led_idle = " << q(c.gpio.led_idle) << "\n";
+    o << "led_scanning = " << q(c.gpio.led_scanning) << "\n";
+    o << "led_error = " << q(c.gpio.led_error) << "\n";
+  }
+  if (!(c.storage == d.storage)) {
+    o << "\n[storage]\n";
+    o << "path = " << q(c.storage.path) << "\n";
+    o << "fsync = " << q(c.storage.fsync) << "   # never | record | interval\n";
+    o << "fsync_interval_ms = " << c.storage.fsync_interval_ms << "\n";
+  }
+  if (!(c.control == d.control)) {
+    o << "\n[control]\n";
+    o << "socket = " << q(c.control.socket) << "\n";
+    o << "group = " << q(c.control.group) << "\n";
+    o << "threads = " << c.control.threads << "\n";
+  }
   return o.str();
 }
 

@@ -31,16 +31,74 @@ struct PlanConfig {
   std::vector<double> pan_deg;  // head angles at which photos are taken
 };
 
+// How the daemon reaches the hardware and keeps its sessions (scanrig.toml;
+// a station's rig.toml leaves them out). Strings are checked here for form
+// (a pixel format, a parity, an LED pattern) so that a mistake is named
+// with its line at start-up, not when the device is opened.
+struct ScannerLink {
+  std::string transport = "tcp";                // tcp | serial
+  std::string address = "192.168.0.234:20002";  // tcp: HOST:PORT
+  std::string device = "/dev/ttyUSB0";          // serial; a /dev/serial/by-id/ link is followed
+  int baud = 115200;
+  int data_bits = 8;
+  std::string parity = "none";  // none | odd | even
+  int stop_bits = 1;
+  std::string flow = "none";  // none | xonxoff | rtscts | dtrdsr
+  bool operator==(const ScannerLink&) const = default;
+};
+
+struct CameraDevice {
+  std::string device = "/dev/video0";
+  std::string pixel_format = "mjpeg";  // mjpeg | yuyv
+  double exposure_us = 0;              // 0: the camera's automatic exposure
+  double gain = -1;                    // -1: the device's default
+  std::string trigger = "grab";  // grab (V4L2 on demand) | gpio (a pulse on gpio.trigger_line)
+  int timeout_ms = 2000;         // a frame not there by then is retried, then reported
+  bool operator==(const CameraDevice&) const = default;
+};
+
+struct GpioConfig {
+  std::string chip = "gpiochip0";  // name, path, label or number
+  std::string trigger_line;        // offset or name; empty: no trigger line
+  std::string led_line;            // empty: no status LED
+  bool trigger_active_low = false, led_active_low = false;
+  int trigger_pulse_us = 1000;
+  std::string led_idle = "on", led_scanning = "blink 500", led_error = "100 100 100 700";
+  bool operator==(const GpioConfig&) const = default;
+};
+
+struct StorageConfig {
+  std::string path = "/var/lib/scanrig";  // one directory per session under it
+  std::string fsync = "interval";         // never | record | interval
+  int fsync_interval_ms = 1000;
+  bool operator==(const StorageConfig&) const = default;
+};
+
+struct ControlConfig {
+  std::string socket = "/run/scanrig/control.sock";
+  std::string group = "scanrig";  // may talk to the daemon
+  int threads = 0;                // registration workers (0: cores - 1, at least 1)
+  bool operator==(const ControlConfig&) const = default;
+};
+
 struct RigConfig {
   ScannerConfig scanner;
   CameraConfig camera;
   CameraMount mount;
   PlanConfig plan;
+  // The daemon's: the same file as scanrig.toml.
+  ScannerLink link;
+  CameraDevice camera_device;
+  GpioConfig gpio;
+  StorageConfig storage;
+  ControlConfig control;
 };
 
 Result<RigConfig> parse_rig_config(const std::string& text, const std::string& name);
 Result<RigConfig> load_rig_config(const std::string& path);
 // TOML with a comment per key; parse_rig_config(format_rig_config(c)) == c.
+// The daemon's sections are written when they differ from their defaults
+// (a station's rig.toml stays a description of the rig).
 std::string format_rig_config(const RigConfig& config);
 
 // Evenly spread pan angles covering the scan's azimuth span.

@@ -24,6 +24,43 @@ TEST(RigConfig, FormatThenParseGivesTheSameRig) {
   EXPECT_EQ(back->plan.pan_deg, c.plan.pan_deg);
 }
 
+TEST(RigConfig, TheDaemonsSectionsRoundTripAndStayOutOfAStationsRig) {
+  RigConfig plain;
+  EXPECT_EQ(format_rig_config(plain).find("[link]"), std::string::npos);
+  RigConfig c;
+  c.link.transport = "serial";
+  c.link.device = "/dev/serial/by-id/usb-FTDI_\"quoted\"";
+  c.link.baud = 57600;
+  c.link.parity = "even";
+  c.link.flow = "rtscts";
+  c.camera_device.pixel_format = "yuyv";
+  c.camera_device.exposure_us = 8000;
+  c.camera_device.trigger = "gpio";
+  c.gpio.trigger_line = "CAM_TRIGGER";
+  c.gpio.led_line = "17";
+  c.gpio.trigger_pulse_us = 250;
+  c.gpio.led_scanning = "blink 200";
+  c.storage.path = "/srv/scans";
+  c.storage.fsync = "record";
+  c.control.socket = "/tmp/scanrig.sock";
+  c.control.threads = 2;
+  auto back = parse_rig_config(format_rig_config(c), "scanrig.toml");
+  ASSERT_TRUE(back) << back.error().message << "\n" << format_rig_config(c);
+  EXPECT_EQ(back->link, c.link);
+  EXPECT_EQ(back->camera_device, c.camera_device);
+  EXPECT_EQ(back->gpio, c.gpio);
+  EXPECT_EQ(back->storage, c.storage);
+  EXPECT_EQ(back->control, c.control);
+}
+
+TEST(RigConfig, TheShippedScanrigTomlLoads) {
+  auto c = load_rig_config(std::string(SCANRIG_SOURCE_DIR) + "/config/scanrig.toml");
+  ASSERT_TRUE(c) << c.error().message;
+  EXPECT_EQ(c->plan.pan_deg.size(), 12u);
+  EXPECT_EQ(c->link.transport, "tcp");
+  EXPECT_EQ(c->storage.fsync, "interval");
+}
+
 TEST(RigConfig, EmptyFileMeansDefaults) {
   auto c = parse_rig_config("", "rig.toml");
   ASSERT_TRUE(c);
@@ -55,6 +92,19 @@ TEST(RigConfig, StrictFromTheFirstLine) {
   expect_error("[scanner]\nelevation_min_deg = 10\nelevation_max_deg = 5\n", "must exceed");
   expect_error("[camera]\nwidth = = 3\n", "rig.toml:2:");
   expect_error("[camera]\nwidth = 1536\nwidth = 1024\n", "rig.toml:3:");
+  // The daemon's keys are checked for form, with their line.
+  expect_error("[link]\ntransport = \"usb\"\n",
+               "rig.toml:2: key 'link.transport': 'usb' is not one of tcp, serial");
+  expect_error("[link]\naddress = \"scanner\"\n", "rig.toml:2: key 'link.address': 'scanner'");
+  expect_error("[link]\nparity = \"mark\"\n", "key 'link.parity': parity 'mark'");
+  expect_error("[link]\nbaud = 12\n", "key 'link.baud'");
+  expect_error("[camera_device]\npixel_format = \"rgb\"\n", "key 'camera_device.pixel_format'");
+  expect_error("[gpio]\nled_error = \"fast\"\n", "rig.toml:2: key 'gpio.led_error'");
+  expect_error("[gpio]\ntrigger_active_low = 1\n", "must be true or false");
+  expect_error("[storage]\npath = \"scans\"\n", "key 'storage.path': must be an absolute path");
+  expect_error("[storage]\nfsync = \"always\"\n", "key 'storage.fsync'");
+  expect_error("[control]\nsocket = \"/" + std::string(120, 'x') + "\"\n", "Unix socket path");
+  expect_error("[camera_device]\ntrigger = \"gpio\"\n", "'gpio.trigger_line' is empty");
   auto missing = load_rig_config("/nonexistent/rig.toml");
   ASSERT_FALSE(missing);
   EXPECT_EQ(missing.error().code, ErrorCode::kIo);
