@@ -62,7 +62,7 @@ scanrig_test(serial_tests LABEL drivers
   ENVIRONMENT "LD_PRELOAD=${pty_preload}")
 add_dependencies(serial_tests pty_shim)
 scanrig_test(daemon_tests LABEL unit
-  SOURCES daemon/test_record_log.cpp daemon/test_session.cpp
+  SOURCES daemon/test_record_log.cpp daemon/test_session.cpp daemon/test_notify.cpp
   LIBS scanrig_daemon)
 scanrig_test(config_tests LABEL unit
   SOURCES config/test_rig_config.cpp
