@@ -1,8 +1,9 @@
 # The acquisition daemon's layers. record_log: the session store's
 # append-only, checksummed record file; session: a session's directory;
-# notify: systemd's readiness, status and watchdog.
+# notify: systemd's readiness, status and watchdog; control: the JSON-lines
+# control socket.
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
-add_library(scanrig_daemon record_log.cpp session.cpp notify.cpp)
+add_library(scanrig_daemon record_log.cpp session.cpp notify.cpp control.cpp)
 target_include_directories(scanrig_daemon PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(scanrig_daemon PUBLIC scanrig_core scanrig_config scanrig_drivers
-                      PRIVATE nlohmann_json::nlohmann_json PkgConfig::SYSTEMD scanrig_warnings)
+                      nlohmann_json::nlohmann_json PRIVATE PkgConfig::SYSTEMD scanrig_warnings)
