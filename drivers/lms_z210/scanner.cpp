@@ -133,10 +133,10 @@ class LmsZ210 final : public Scanner {
           note_lost(*stream_pos_, pos(uint32_t(frame_.lines), 0));
       } else {
         const lms::Reply& rep = std::get<lms::Reply>(*u);
-        if (rep.command == "RL") {
-          // RL is not waited for; a refusal of a line it no longer keeps
-          // means the stream has to be restarted.
-          if (rep.value == "ERR:GONE") resend_gone_ = true;
+        if (rep.command == "RL" || (rep.command == "BK" && !configuring_)) {
+          // RL and BK while scanning are not waited for; a refusal of a line
+          // the instrument no longer keeps means the stream has to restart.
+          if (rep.command == "RL" && rep.value == "ERR:GONE") resend_gone_ = true;
         } else {
           replies_.push_back(rep);
           if (replies_.size() > 64) replies_.erase(replies_.begin());
@@ -214,6 +214,7 @@ class LmsZ210 final : public Scanner {
       ++stats_.duplicates;
     }
     window_bytes_ += lms::kHeaderBytes + n * lms::point_bytes(r.mask) + lms::kCrcBytes;
+    window_points_ += n;
     ++window_records_;
   }
 
@@ -326,13 +327,19 @@ class LmsZ210 final : public Scanner {
       want = block_ * 2;
     }
     want = std::clamp(want, 8, frame_.points);
-    window_records_ = window_bytes_ = 0;
-    window_corrupted0_ = decoder_.stats().corrupted_records;
     const int current = block_ > 0 ? block_ : frame_.points;
-    if (std::abs(want - current) * 4 <= current) return {};
-    block_ = want >= frame_.points ? 0 : want;
+    // The records' own sizes show whether the instrument took the last BK
+    // (its last block of a line is shorter, hence the margin).
+    const double observed = window_records_ ? double(window_points_) / window_records_ : current;
+    const bool not_taken = observed > 1.25 * current || observed < 0.5 * current;
+    window_records_ = window_bytes_ = window_points_ = 0;
+    window_corrupted0_ = decoder_.stats().corrupted_records;
+    if (std::abs(want - current) * 4 <= current && !not_taken) return {};
+    if (std::abs(want - current) * 4 > current) block_ = want >= frame_.points ? 0 : want;
     stats_.block_points = uint32_t(block_ > 0 ? block_ : frame_.points);
-    return command({"BK", {block_}});
+    // Not waited for, so that a lost echo cannot hold up next_line: a BK
+    // that did not arrive shows in the next window's record sizes.
+    return send({"BK", {block_}});
   }
 
   Result<void> send(const lms::Command& c) {
@@ -380,6 +387,11 @@ class LmsZ210 final : public Scanner {
   }
 
   Result<void> send_configuration() {
+    configuring_ = true;
+    struct Done {
+      bool& flag;
+      ~Done() { flag = false; }
+    } done{configuring_};
     const FrameConfig& f = frame_;
     if (auto r =
             command({"LS", {ugon4(f.elevation_min_deg), ugon4(f.elevation_max_deg), f.points}});
@@ -435,9 +447,10 @@ class LmsZ210 final : public Scanner {
   };
   std::vector<Asked> asked_;
   bool resend_gone_ = false;
+  bool configuring_ = false;  // BK's echo is waited for only while configuring
   std::optional<Clock::time_point> last_delivery_;
   int block_ = 0;  // points per record asked of the instrument; 0: whole lines
-  uint64_t window_records_ = 0, window_bytes_ = 0, window_corrupted0_ = 0;
+  uint64_t window_records_ = 0, window_bytes_ = 0, window_points_ = 0, window_corrupted0_ = 0;
   Clock::time_point last_progress_ = Clock::now();
   lms::Decoder decoder_;
   std::deque<lms::LineRecord> queue_;
