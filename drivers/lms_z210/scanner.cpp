@@ -208,11 +208,11 @@ class LmsZ210 final : public Scanner {
       if (!r.amplitude.empty()) p.amplitude[k] = r.amplitude[i];
       if (!r.line_angle_ugon4.empty()) p.line_angle_ugon4[k] = r.line_angle_ugon4[i];
     }
-    if (fresh) {
-      last_progress_ = Clock::now();
-    } else {
-      ++stats_.duplicates;
-    }
+    // Any intact record shows the instrument alive and streaming: a stream
+    // of duplicates (resent from an earlier ST) is on its way to what is
+    // missing, and restarting it again would only set it back.
+    last_progress_ = Clock::now();
+    if (!fresh) ++stats_.duplicates;
     window_bytes_ += lms::kHeaderBytes + n * lms::point_bytes(r.mask) + lms::kCrcBytes;
     window_points_ += n;
     ++window_records_;
@@ -254,7 +254,8 @@ class LmsZ210 final : public Scanner {
 
   // Keeps the missing points coming: resends that did not arrive are asked
   // for again; a line the instrument no longer keeps (RL refused as GONE),
-  // or silence, restarts the stream from the first line not delivered.
+  // or 2 s without an intact record, restarts the stream from the first
+  // line not delivered.
   Result<void> chase() {
     const auto now = Clock::now();
     std::vector<Asked> again;
