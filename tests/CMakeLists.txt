@@ -77,3 +77,10 @@ scanrig_test(tools_tests LABEL functional
 target_compile_definitions(tools_tests PRIVATE
   SCANRIG_BIN="$<TARGET_FILE:scanrig>" SCANRIG_SIM_BIN="$<TARGET_FILE:scanrig-sim>")
 add_dependencies(tools_tests scanrig scanrig-sim)
+
+# The systemd unit as systemd reads it (skipped without systemd-analyze).
+add_test(NAME Systemd.UnitVerifiesCleanAndRatesAtMost2
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/systemd/check_unit.sh
+                 ${PROJECT_SOURCE_DIR}/systemd/scanrig.service $<TARGET_FILE:scanrig>)
+set_tests_properties(Systemd.UnitVerifiesCleanAndRatesAtMost2 PROPERTIES
+                     LABELS functional SKIP_RETURN_CODE 77)
