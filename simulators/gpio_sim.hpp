@@ -22,6 +22,7 @@ struct Transition {
   std::chrono::steady_clock::time_point when{};
 };
 
+// Lines it hands out borrow the chip: they must not outlive it.
 class SimGpioChip final : public Gpio {
  public:
   SimGpioChip(std::string name, std::vector<std::string> line_names);
