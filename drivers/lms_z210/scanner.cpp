@@ -33,6 +33,7 @@ class LmsZ210 final : public Scanner {
                                                 std::to_string(f.points) + " points");
     frame_ = f;
     configured_ = true;
+    stats_.block_points = uint32_t(block_ > 0 ? block_ : f.points);
     if (!link_->is_open())
       if (auto r = connect(); !r) return r;
     return send_configuration();
