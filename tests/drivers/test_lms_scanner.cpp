@@ -20,6 +20,33 @@ using testing::Loopback;
 using testing::StopOnExit;
 using testing::test_scan;
 
+// The simulator serving `scan` on a loopback port, and the driver over TCP
+// with `lo`, its frame configured and the scan started by start().
+struct TcpScan {
+  const Scan& scan;
+  sim::LmsSimulator simulator;
+  Loopback listener;
+  std::jthread server;
+  std::unique_ptr<Scanner> scanner;
+  TcpScan(const Scan& s, const sim::LmsSimOptions& so, const LmsOptions& lo)
+      : scan(s), simulator(s, so) {
+    server = std::jthread([this] { simulator.serve(listener.fd.get()); });
+    TcpOptions to;
+    to.port = listener.port;
+    scanner = make_lms_z210(make_tcp_transport(to), lo);
+  }
+  ~TcpScan() { simulator.stop(); }  // before the server thread is joined
+  ::testing::AssertionResult start() {
+    FrameConfig f;
+    f.points = scan.rows;
+    f.lines = scan.cols;
+    if (auto r = scanner->configure(f); !r)
+      return ::testing::AssertionFailure() << r.error().message;
+    if (auto r = scanner->start(); !r) return ::testing::AssertionFailure() << r.error().message;
+    return ::testing::AssertionSuccess();
+  }
+};
+
 TEST(LmsZ210Tcp, EveryLineOnceInOrderThroughGarbageDamageAndTwoDisconnects) {
   const Scan scan = test_scan(60, 400);
   sim::LmsSimOptions so;
@@ -27,21 +54,11 @@ TEST(LmsZ210Tcp, EveryLineOnceInOrderThroughGarbageDamageAndTwoDisconnects) {
   so.faults.corrupt_every = 37;
   so.faults.drop_after_lines = {120, 260};
   so.faults.low_batt_at_line = 150;
-  sim::LmsSimulator simulator(scan, so);
-  Loopback l;
-  std::jthread server([&] { simulator.serve(l.fd.get()); });
-  StopOnExit stopper{simulator};
-
-  TcpOptions to;
-  to.port = l.port;
   LmsOptions lo;
   lo.line_timeout = 500ms;
-  auto scanner = make_lms_z210(make_tcp_transport(to), lo);
-  FrameConfig f;
-  f.points = scan.rows;
-  f.lines = scan.cols;
-  ASSERT_TRUE(scanner->configure(f));
-  ASSERT_TRUE(scanner->start());
+  TcpScan rig(scan, so, lo);
+  ASSERT_TRUE(rig.start());
+  Scanner* scanner = rig.scanner.get();
   std::vector<ScanLine> got;
   const auto give_up = std::chrono::steady_clock::now() + 60s;
   while (!scanner->finished() && std::chrono::steady_clock::now() < give_up) {
@@ -49,7 +66,7 @@ TEST(LmsZ210Tcp, EveryLineOnceInOrderThroughGarbageDamageAndTwoDisconnects) {
     ASSERT_TRUE(line) << line.error().message;
     if (*line) got.push_back(std::move(**line));
   }
-  simulator.stop();
+  rig.simulator.stop();
   ASSERT_EQ(static_cast<int>(got.size()), scan.cols);
   for (int c = 0; c < scan.cols; ++c) {
     ASSERT_EQ(got[c].line, uint32_t(c));
@@ -84,20 +101,11 @@ void expect_whole_frame_under_heavy_noise(int retained_lines) {
   so.faults.garbage_per_byte = 1e-3;
   so.faults.drop_after_lines = {100, 200};
   so.retained_lines = retained_lines;
-  sim::LmsSimulator simulator(scan, so);
-  Loopback l;
-  std::jthread server([&] { simulator.serve(l.fd.get()); });
-  StopOnExit stopper{simulator};
-  TcpOptions to;
-  to.port = l.port;
   LmsOptions lo;
   lo.line_timeout = 500ms;
-  auto scanner = make_lms_z210(make_tcp_transport(to), lo);
-  FrameConfig f;
-  f.points = scan.rows;
-  f.lines = scan.cols;
-  ASSERT_TRUE(scanner->configure(f));
-  ASSERT_TRUE(scanner->start());
+  TcpScan rig(scan, so, lo);
+  ASSERT_TRUE(rig.start());
+  Scanner* scanner = rig.scanner.get();
   int got = 0;
   const auto give_up = std::chrono::steady_clock::now() + 60s;
   while (!scanner->finished() && std::chrono::steady_clock::now() < give_up) {
@@ -131,20 +139,11 @@ TEST(LmsZ210Tcp, AStalledScannerIsAskedAgainAndNoCallOverrunsItsTimeout) {
   sim::LmsSimOptions so;
   so.faults.stall_at_line = 40;
   so.faults.stall_ms = 1500;
-  sim::LmsSimulator simulator(scan, so);
-  Loopback l;
-  std::jthread server([&] { simulator.serve(l.fd.get()); });
-  StopOnExit stopper{simulator};
-  TcpOptions to;
-  to.port = l.port;
   LmsOptions lo;
   lo.line_timeout = 400ms;
-  auto scanner = make_lms_z210(make_tcp_transport(to), lo);
-  FrameConfig f;
-  f.points = scan.rows;
-  f.lines = scan.cols;
-  ASSERT_TRUE(scanner->configure(f));
-  ASSERT_TRUE(scanner->start());
+  TcpScan rig(scan, so, lo);
+  ASSERT_TRUE(rig.start());
+  Scanner* scanner = rig.scanner.get();
   std::vector<uint32_t> got;
   std::chrono::steady_clock::duration longest{};
   const auto give_up = std::chrono::steady_clock::now() + 20s;
