@@ -4,7 +4,8 @@
 pkg_check_modules(SERIALPORT REQUIRED IMPORTED_TARGET libserialport)
 pkg_check_modules(GPIOD REQUIRED IMPORTED_TARGET libgpiod)
 add_library(scanrig_drivers lms_z210/codec.cpp lms_z210/scanner.cpp tcp_transport.cpp
-  serial_transport.cpp v4l2/camera.cpp v4l2/kernel.cpp gpio.cpp gpiod_gpio.cpp)
+  serial_transport.cpp v4l2/camera.cpp v4l2/kernel.cpp gpio.cpp gpiod_gpio.cpp remote/wire.cpp
+  remote/remote.cpp)
 target_include_directories(scanrig_drivers PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(scanrig_drivers PUBLIC scanrig_core PRIVATE scanrig_warnings PkgConfig::SERIALPORT
                       PkgConfig::GPIOD)

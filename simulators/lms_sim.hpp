@@ -64,6 +64,9 @@ class LmsSimulator {
   void serve(PtyLine& line);
   void stop() { stop_ = true; }
   int lines_sent() const { return lines_sent_; }
+  // Where the head points now, clockwise degrees (the frame angle of the
+  // line being scanned, or where PA turned it).
+  double head_deg() const { return double(head_ugon4_.load()) * 360.0 / 400.0 / 1e4; }
 
  private:
   struct Link {

@@ -389,13 +389,13 @@ void V4l2SimDevice::make_frames_locked() {
       std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(1.0 / o_.fps));
   if (trigger_mode_) {
     while (!triggers_.empty()) {
-      const auto when = triggers_.front();
+      const auto [when, pan] = triggers_.front();
       triggers_.erase(triggers_.begin());
       ++sequence_;
       if (queue_.empty()) continue;  // no buffer: the frame is lost, as on a device
       const int i = queue_.front();
       queue_.erase(queue_.begin());
-      render_into_locked(buffers_[size_t(i)], when);
+      render_into_locked(buffers_[size_t(i)], when, pan);
       done_.push_back(i);
     }
     return;
@@ -410,13 +410,13 @@ void V4l2SimDevice::make_frames_locked() {
     ++sequence_;
     const int i = queue_.front();
     queue_.erase(queue_.begin());
-    render_into_locked(buffers_[size_t(i)], when);
+    render_into_locked(buffers_[size_t(i)], when, pan_now_ ? pan_now_() : pan_deg_);
     done_.push_back(i);
   }
   next_frame_ += due * period;
 }
 
-void V4l2SimDevice::render_into_locked(Buffer& b, Clock::time_point when) {
+void V4l2SimDevice::render_into_locked(Buffer& b, Clock::time_point when, double pan_deg) {
   b.queued = false;
   b.done = true;
   b.sequence = sequence_;
@@ -424,11 +424,12 @@ void V4l2SimDevice::render_into_locked(Buffer& b, Clock::time_point when) {
   b.timestamp = to_timeval(when - std::chrono::duration_cast<Clock::duration>(
                                       std::chrono::duration<double>(1.0 / o_.fps)));
   b.flags = (error_every_ > 0 && sequence_ % uint32_t(error_every_) == 0) ? V4L2_BUF_FLAG_ERROR : 0;
-  const long key = std::lround(pan_deg_ * 1000);
+  if (on_frame_) on_frame_(sequence_, pan_deg);
+  const long key = std::lround(pan_deg * 1000);
   auto it = rendered_.find(key);
   if (it == rendered_.end()) {
     if (rendered_.size() > 16) rendered_.clear();
-    it = rendered_.emplace(key, source_(pan_deg_)).first;
+    it = rendered_.emplace(key, source_(pan_deg)).first;
   }
   cv::Mat img;
   if (it->second.size() == size_)
@@ -455,6 +456,16 @@ void V4l2SimDevice::set_pan_deg(double pan_deg) {
   pan_deg_ = pan_deg;
 }
 
+void V4l2SimDevice::set_pan_source(std::function<double()> pan_now) {
+  std::lock_guard lock(m_);
+  pan_now_ = std::move(pan_now);
+}
+
+void V4l2SimDevice::on_frame(std::function<void(uint32_t, double)> hook) {
+  std::lock_guard lock(m_);
+  on_frame_ = std::move(hook);
+}
+
 void V4l2SimDevice::set_trigger_mode(bool on) {
   std::lock_guard lock(m_);
   trigger_mode_ = on;
@@ -465,7 +476,8 @@ void V4l2SimDevice::set_trigger_mode(bool on) {
 void V4l2SimDevice::trigger() {
   {
     std::lock_guard lock(m_);
-    if (trigger_mode_ && streaming_) triggers_.push_back(Clock::now());
+    if (trigger_mode_ && streaming_)
+      triggers_.emplace_back(Clock::now(), pan_now_ ? pan_now_() : pan_deg_);
   }
   cv_.notify_all();
 }

@@ -55,6 +55,13 @@ class V4l2SimDevice final : public V4l2Syscalls {
 
   // The world around it.
   void set_pan_deg(double pan_deg);
+  // Where the head points now, asked at each trigger edge and each
+  // free-running exposure (instead of set_pan_deg): the simulated rig reads
+  // the scanner simulator's head.
+  void set_pan_source(std::function<double()> pan_now);
+  // Called for every frame made, with its sequence number and the pan angle
+  // it shows (the simulated rig's ground truth).
+  void on_frame(std::function<void(uint32_t sequence, double pan_deg)> hook);
   void set_trigger_mode(bool on);  // frames only on trigger()
   void trigger();                  // the trigger input's edge: expose one frame now
   // Faults.
@@ -83,7 +90,7 @@ class V4l2SimDevice final : public V4l2Syscalls {
   };
   int do_ioctl(int fd, unsigned long request, void* arg);
   void make_frames_locked();
-  void render_into_locked(Buffer& b, std::chrono::steady_clock::time_point when);
+  void render_into_locked(Buffer& b, std::chrono::steady_clock::time_point when, double pan_deg);
   void free_buffers_locked();
   uint32_t image_size_locked() const;
 
@@ -102,7 +109,9 @@ class V4l2SimDevice final : public V4l2Syscalls {
   std::vector<Buffer> buffers_;
   std::vector<int> queue_;  // queued buffer indices, in order
   std::vector<int> done_;   // filled, waiting for DQBUF, in order
-  std::vector<std::chrono::steady_clock::time_point> triggers_;
+  std::vector<std::pair<std::chrono::steady_clock::time_point, double>> triggers_;  // with the pan
+  std::function<double()> pan_now_;
+  std::function<void(uint32_t, double)> on_frame_;
   std::chrono::steady_clock::time_point next_frame_{};
   uint32_t sequence_ = 0;
   double pan_deg_ = 0;
