@@ -371,6 +371,11 @@ std::string format_rig_config(const RigConfig& c) {
   return o.str();
 }
 
+double frame_angle_in_sweep(const ScannerConfig& s, double deg) {
+  const double mid = s.azimuth_start_deg + s.azimuth_span_deg / 2;
+  return mid + std::remainder(deg - mid, 360.0);
+}
+
 std::vector<double> spread_pan_positions(const ScannerConfig& s, int count) {
   std::vector<double> out;
   for (int i = 0; i < count; ++i)

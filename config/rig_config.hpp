@@ -101,6 +101,11 @@ Result<RigConfig> load_rig_config(const std::string& path);
 // (a station's rig.toml stays a description of the rig).
 std::string format_rig_config(const RigConfig& config);
 
+// A head angle (degrees, as the instrument reports it, which may wrap at
+// +-180) as the frame's sweep counts it: within 180 degrees of the frame's
+// middle, so that the angles of one frame increase without a jump.
+double frame_angle_in_sweep(const ScannerConfig& scanner, double deg);
+
 // Evenly spread pan angles covering the scan's azimuth span.
 std::vector<double> spread_pan_positions(const ScannerConfig& scanner, int count);
 

@@ -37,19 +37,6 @@ bool get(std::span<const uint8_t>& in, T& v) {
   return true;
 }
 
-// Writes `text` to `path` so that a reader sees the old file or the new one,
-// never half of one: a temporary beside it, synced, then renamed over it.
-Result<void> replace_file(const std::string& path, const std::string& text) {
-  const std::string tmp = path + ".tmp";
-  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0640);
-  if (fd < 0) return fail(ErrorCode::kIo, tmp + ": " + std::strerror(errno));
-  const bool ok = ::write(fd, text.data(), text.size()) == ssize_t(text.size()) && ::fsync(fd) == 0;
-  ::close(fd);
-  if (!ok || std::rename(tmp.c_str(), path.c_str()) != 0)
-    return fail(ErrorCode::kIo, path + ": cannot replace: " + std::strerror(errno));
-  return {};
-}
-
 const char* state_name(SessionState s) {
   return s == SessionState::kFinished ? "finished" : "scanning";
 }
@@ -73,7 +60,8 @@ Result<SessionInfo> read_manifest(const std::string& dir) {
     s.lines = j.at("lines").get<int>();
     for (const auto& p : j.at("photos"))
       s.photos.push_back(
-          {p.at("index").get<int>(), p.at("pan_deg").get<double>(), p.at("time_s").get<double>()});
+          {p.at("index").get<int>(), p.at("pan_deg").get<double>(), p.at("time_s").get<double>(),
+           p.value("planned_pan_deg", p.at("pan_deg").get<double>()), p.value("sequence", 0u)});
     return s;
   } catch (const nlohmann::json::exception& e) {
     return fail(ErrorCode::kInvalidInput, path + ": " + e.what());
@@ -117,9 +105,37 @@ Result<ScanLine> decode_scan_line(std::span<const uint8_t> in) {
   return l;
 }
 
+void fill_line_angles(std::vector<double>& az) {
+  std::vector<size_t> known;
+  for (size_t c = 0; c < az.size(); ++c)
+    if (!std::isnan(az[c])) known.push_back(c);
+  if (known.empty()) {
+    std::fill(az.begin(), az.end(), 0.0);
+    return;
+  }
+  // Unwrapped, so that a frame through +-180 degrees stays one sweep.
+  for (size_t k = 1; k < known.size(); ++k)
+    az[known[k]] = az[known[k - 1]] + std::remainder(az[known[k]] - az[known[k - 1]], 2 * M_PI);
+  const double step = known.size() > 1 ? (az[known.back()] - az[known.front()]) /
+                                             double(known.back() - known.front())
+                                       : 0.0;
+  size_t k = 0;
+  for (size_t c = 0; c < az.size(); ++c) {
+    if (!std::isnan(az[c])) continue;
+    while (k + 1 < known.size() && known[k + 1] < c) ++k;
+    if (c < known.front())
+      az[c] = az[known.front()] - step * double(known.front() - c);
+    else if (k + 1 < known.size())  // between two lines that came
+      az[c] = az[known[k]] + (az[known[k + 1]] - az[known[k]]) * double(c - known[k]) /
+                                 double(known[k + 1] - known[k]);
+    else
+      az[c] = az[known.back()] + step * double(c - known.back());
+  }
+}
+
 Scan scan_from_lines(const std::map<uint32_t, ScanLine>& lines, int points, int columns) {
   Scan s = Scan::allocate(points, columns);
-  // Angles for lines that never came: spread between their neighbours'.
+  // Angles for lines that never came (or not yet): in step with the others.
   std::vector<double> az(size_t(columns), NAN);
   std::vector<double> el(size_t(points), NAN);
   for (const auto& [c, l] : lines) {
@@ -128,8 +144,7 @@ Scan scan_from_lines(const std::map<uint32_t, ScanLine>& lines, int points, int 
     if (std::isnan(el[0]) && int(l.line_angle_deg.size()) == points)
       for (int r = 0; r < points; ++r) el[size_t(r)] = l.line_angle_deg[size_t(r)] * M_PI / 180;
   }
-  for (int c = 0; c < columns; ++c)
-    if (std::isnan(az[size_t(c)])) az[size_t(c)] = c > 0 ? az[size_t(c) - 1] : 0;
+  fill_line_angles(az);
   for (int r = 0; r < points; ++r)
     if (std::isnan(el[size_t(r)])) el[size_t(r)] = 0;
   for (int c = 0; c < columns; ++c)
@@ -230,19 +245,31 @@ Result<void> Session::append_line(const ScanLine& line) {
   return {};
 }
 
-Result<void> Session::add_photo(const SessionPhoto& p, const cv::Mat& bgr) {
+Result<void> Session::write_photo(const std::string& dir, const SessionPhoto& p,
+                                  const cv::Mat& bgr) {
   char name[32];
   std::snprintf(name, sizeof name, "%02d", p.index);
-  const std::string base = info_.dir + "/photos/" + name;
+  const std::string base = dir + "/photos/" + name;
   std::vector<uint8_t> png;
   if (bgr.empty() || !cv::imencode(".png", bgr, png))
     return fail(ErrorCode::kInvalidInput, base + ".png: cannot encode the photo");
   if (auto r = replace_file(base + ".png", std::string(png.begin(), png.end())); !r) return r;
-  nlohmann::json meta = {{"pan_deg", p.pan_deg}, {"time_s", p.time_s}};
-  if (auto r = replace_file(base + ".json", meta.dump() + "\n"); !r) return r;
+  nlohmann::json meta = {{"pan_deg", p.pan_deg},
+                         {"time_s", p.time_s},
+                         {"planned_pan_deg", p.planned_pan_deg},
+                         {"sequence", p.sequence}};
+  return replace_file(base + ".json", meta.dump() + "\n");
+}
+
+Result<void> Session::record_photo(const SessionPhoto& p) {
   std::erase_if(info_.photos, [&](const SessionPhoto& q) { return q.index == p.index; });
   info_.photos.push_back(p);
   return write_manifest();
+}
+
+Result<void> Session::add_photo(const SessionPhoto& p, const cv::Mat& bgr) {
+  if (auto r = write_photo(info_.dir, p, bgr); !r) return r;
+  return record_photo(p);
 }
 
 Result<void> Session::finish() {
@@ -258,11 +285,26 @@ Result<void> Session::finish() {
 Result<void> Session::write_manifest() {
   nlohmann::json photos = nlohmann::json::array();
   for (const SessionPhoto& p : info_.photos)
-    photos.push_back({{"index", p.index}, {"pan_deg", p.pan_deg}, {"time_s", p.time_s}});
+    photos.push_back({{"index", p.index},
+                      {"pan_deg", p.pan_deg},
+                      {"time_s", p.time_s},
+                      {"planned_pan_deg", p.planned_pan_deg},
+                      {"sequence", p.sequence}});
   const nlohmann::json j = {
       {"id", info_.id},       {"state", state_name(info_.state)},   {"points", info_.points},
       {"lines", info_.lines}, {"lines_stored", info_.lines_stored}, {"photos", photos}};
   return replace_file(info_.dir + "/manifest.json", j.dump(1) + "\n");
+}
+
+Result<void> replace_file(const std::string& path, const std::string& text) {
+  const std::string tmp = path + ".tmp";
+  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0640);
+  if (fd < 0) return fail(ErrorCode::kIo, tmp + ": " + std::strerror(errno));
+  const bool ok = ::write(fd, text.data(), text.size()) == ssize_t(text.size()) && ::fsync(fd) == 0;
+  ::close(fd);
+  if (!ok || std::rename(tmp.c_str(), path.c_str()) != 0)
+    return fail(ErrorCode::kIo, path + ": cannot replace: " + std::strerror(errno));
+  return {};
 }
 
 std::vector<SessionInfo> list_sessions(const std::string& root,

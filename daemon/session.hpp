@@ -28,8 +28,10 @@ namespace scanrig {
 enum class SessionState { kScanning, kFinished };
 
 struct SessionPhoto {
-  int index = 0;
-  double pan_deg = 0, time_s = 0;
+  int index = 0;                   // in the plan
+  double pan_deg = 0, time_s = 0;  // the head's angle and the scan's time at the exposure
+  double planned_pan_deg = 0;
+  uint32_t sequence = 0;  // the camera's frame number
 };
 
 struct SessionInfo {
@@ -46,6 +48,9 @@ Result<ScanLine> decode_scan_line(std::span<const uint8_t> payload);
 
 // The scan grid of a frame from its lines (missing lines: no returns). The
 // points of a line run from the top down; the frame angle is clockwise.
+// Azimuths (radians) for the lines that are NaN: interpolated between the
+// lines that came, extrapolated at the mean step beyond them; unwrapped.
+void fill_line_angles(std::vector<double>& az);
 Scan scan_from_lines(const std::map<uint32_t, ScanLine>& lines, int points, int columns);
 
 class Session {
@@ -58,6 +63,11 @@ class Session {
 
   Result<void> append_line(const ScanLine& line);
   Result<void> add_photo(const SessionPhoto& photo, const cv::Mat& bgr);
+  // The same in two steps, so that the slow one (encoding and writing the
+  // files) needs no lock on the session: any thread, then record_photo.
+  static Result<void> write_photo(const std::string& dir, const SessionPhoto& photo,
+                                  const cv::Mat& bgr);
+  Result<void> record_photo(const SessionPhoto& photo);
   // Writes scan.ptx and marks the session finished.
   Result<void> finish();
 
@@ -75,6 +85,10 @@ class Session {
   std::map<uint32_t, ScanLine> lines_;
   LogRecovery recovery_;
 };
+
+// Writes `text` to `path` so that a reader sees the old file or the new one,
+// never half of one: a temporary beside it, synced, then renamed over it.
+Result<void> replace_file(const std::string& path, const std::string& text);
 
 // Sessions under `root`, oldest first; unreadable ones are skipped with their
 // reason in `problems`.

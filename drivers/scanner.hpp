@@ -56,7 +56,9 @@ class Scanner {
  public:
   virtual ~Scanner() = default;
   virtual Result<void> configure(const FrameConfig& frame) = 0;
-  virtual Result<void> start() = 0;
+  // Starts the frame scan at `first_line` (a resumed session starts at its
+  // first missing line).
+  virtual Result<void> start(uint32_t first_line = 0) = 0;
   virtual Result<void> stop() = 0;
   // The next line in order, or nullopt when none came within the timeout.
   // Link failures are handled inside (reconnect with backoff, resume from

@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
+#include <atomic>
 #include <cerrno>
 #include <chrono>
 #include <csignal>
@@ -15,11 +16,14 @@
 #include "core/ptx.hpp"
 #include "drivers/transport.hpp"
 #include "simulators/lms_sim.hpp"
+#include "simulators/rig.hpp"
 #include "simulators/station.hpp"
 
 namespace {
 scanrig::sim::LmsSimulator* g_running = nullptr;
+std::atomic<bool> g_stop{false};
 void on_signal(int) {
+  g_stop = true;
   if (g_running) g_running->stop();
 }
 }  // namespace
@@ -89,7 +93,41 @@ int main(int argc, char** argv) {
   scanner->add_option("--low-batt-at", lopt.faults.low_batt_at_line,
                       "send mERROR:LOW_BATT before this line");
 
+  auto* rig = app.add_subcommand(
+      "rig",
+      "the scanner, camera and GPIO a scanrig.toml names, over one simulated world, for scanrigd");
+  sim::RigSimOptions ropt;
+  std::string rig_scene = "laboratory";
+  rig->add_option("--config", ropt.config, "the daemon's scanrig.toml")->required();
+  rig->add_option("--seed", ropt.seed, "world and noise seed")->capture_default_str();
+  rig->add_option("--scene", rig_scene, "laboratory | farmhouse")
+      ->check(CLI::IsMember({"laboratory", "farmhouse"}))
+      ->capture_default_str();
+  rig->add_option("--line-rate", ropt.line_rate_hz, "scan lines per second (the LMS-Z210: 20)")
+      ->check(CLI::Range(0.5, 5000.0))
+      ->capture_default_str();
+  rig->add_option("--truth", ropt.truth_dir,
+                  "write ground truth here: texture.png, scan.ptx, frame-SEQ.json per frame");
+  rig->add_option("--drop-after", ropt.faults.drop_after_lines,
+                  "the scanner hangs up after this many lines sent (repeatable)");
+  rig->add_option("--stall-at", ropt.faults.stall_at_line,
+                  "the scanner goes quiet before this line");
+  rig->add_option("--stall-ms", ropt.faults.stall_ms, "for this long");
+  rig->add_option("--garbage", ropt.faults.garbage_per_byte, "random bytes per byte sent")
+      ->check(CLI::Range(0.0, 0.5));
+  rig->add_option("--camera-quiet-after", ropt.camera_quiet_after,
+                  "the camera stops answering after this many triggered frames");
+  rig->add_option("--threads", ropt.threads, "rendering threads (0: all cores)");
+
   CLI11_PARSE(app, argc, argv);
+
+  if (*rig) {
+    ropt.scene =
+        rig_scene == "farmhouse" ? sim::SceneKind::kFarmhouse : sim::SceneKind::kLaboratory;
+    std::signal(SIGINT, on_signal);
+    std::signal(SIGTERM, on_signal);
+    return sim::run_rig(ropt, g_stop);
+  }
 
   if (*scanner) {
     if (tcp.empty() == pty.empty()) {

@@ -184,6 +184,31 @@ cv::Mat render_photo(const Scene& scene, const OpenCvCamera& cam, const PhotoEff
   return out;
 }
 
+RigTruth draw_rig_truth(const RigConfig& rig, std::mt19937& gen) {
+  std::normal_distribution<double> n01(0, 1);
+  auto U = [&](double a, double b) { return std::uniform_real_distribution<double>(a, b)(gen); };
+  auto clampN = [&](double sigma, double lim) { return std::clamp(sigma * n01(gen), -lim, lim); };
+  // As much as a real rig differs from its description.
+  RigTruth t;
+  CameraMount& mount = t.mount;
+  mount = rig.mount;
+  mount.offset_m += Eigen::Vector3d(clampN(0.015, 0.03), clampN(0.015, 0.03), clampN(0.015, 0.03));
+  mount.yaw_deg += clampN(1.2, 2.5);
+  mount.pitch_deg += clampN(1.2, 2.5);
+  mount.roll_deg += clampN(1.0, 2.0);
+  const double f = rig.camera.focal_px * (1 + clampN(0.03, 0.06));
+  const double aspect = 1 + clampN(0.002, 0.004);
+  const double cx = (rig.camera.width - 1) / 2.0 + clampN(10, 25);
+  const double cy = (rig.camera.height - 1) / 2.0 + clampN(10, 25);
+  const std::array<double, 5> dist{U(-0.15, -0.03), U(-0.02, 0.06), clampN(2e-4, 5e-4),
+                                   clampN(2e-4, 5e-4), 0.0};
+  t.lens.width = rig.camera.width;
+  t.lens.height = rig.camera.height;
+  t.lens.K << f * aspect, 0, cx, 0, f, cy, 0, 0, 1;
+  t.lens.dist = dist;
+  return t;
+}
+
 Station simulate_station(const StationOptions& opt) {
   Station st;
   const Scene scene = make_world(opt.scene, opt.seed);
@@ -202,19 +227,9 @@ Station simulate_station(const StationOptions& opt) {
   rig.mount.roll_deg = opt.mount == MountKind::kSideways ? 90 : 0;
   rig.plan.pan_deg = spread_pan_positions(opt.scanner, opt.photos);
 
-  // The truth: the mount and lens differ from the description by the amounts
-  // a real rig does.
-  CameraMount mount = rig.mount;
-  mount.offset_m += Eigen::Vector3d(clampN(0.015, 0.03), clampN(0.015, 0.03), clampN(0.015, 0.03));
-  mount.yaw_deg += clampN(1.2, 2.5);
-  mount.pitch_deg += clampN(1.2, 2.5);
-  mount.roll_deg += clampN(1.0, 2.0);
-  const double f = rig.camera.focal_px * (1 + clampN(0.03, 0.06));
-  const double aspect = 1 + clampN(0.002, 0.004);
-  const double cx = (rig.camera.width - 1) / 2.0 + clampN(10, 25);
-  const double cy = (rig.camera.height - 1) / 2.0 + clampN(10, 25);
-  const std::array<double, 5> dist{U(-0.15, -0.03), U(-0.02, 0.06), clampN(2e-4, 5e-4),
-                                   clampN(2e-4, 5e-4), 0.0};
+  // The truth: the mount and lens differ from the description.
+  const RigTruth truth_rig = draw_rig_truth(rig, gen);
+  const CameraMount& mount = truth_rig.mount;
 
   LaserTruth truth;
   st.scan = simulate_scan(scene, opt.scanner, opt.laser, opt.seed, &truth, opt.threads);
@@ -227,10 +242,7 @@ Station simulate_station(const StationOptions& opt) {
     shot.time_s = (shot.pan_deg - opt.scanner.azimuth_start_deg) / opt.scanner.azimuth_span_deg *
                   opt.scanner.columns / line_rate_hz;
     OpenCvCamera& cam = shot.truth;
-    cam.width = rig.camera.width;
-    cam.height = rig.camera.height;
-    cam.K << f * aspect, 0, cx, 0, f, cy, 0, 0, 1;
-    cam.dist = dist;
+    cam = truth_rig.lens;
     const Eigen::Isometry3d pose = camera_from_laser(shot.pan_deg, mount);
     cam.R = pose.linear();
     cam.t = pose.translation();

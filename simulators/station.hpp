@@ -5,6 +5,7 @@
 
 #include <cstdint>
 #include <opencv2/core.hpp>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -83,6 +84,15 @@ struct Station {
   cv::Mat truth_texture;
   std::vector<Shot> shots;
 };
+
+// The camera as it really is on a rig described by `nominal`: the mount
+// and the lens differ from the description as a real rig's do. `lens` has
+// the intrinsics and size; its pose is for camera_from_laser to give.
+struct RigTruth {
+  CameraMount mount;
+  OpenCvCamera lens;
+};
+RigTruth draw_rig_truth(const RigConfig& nominal, std::mt19937& gen);
 
 Station simulate_station(const StationOptions& options);
 Result<void> write_station(const Station& station, const std::string& dir);

@@ -39,15 +39,18 @@ class LmsZ210 final : public Scanner {
     return send_configuration();
   }
 
-  Result<void> start() override {
+  Result<void> start(uint32_t first_line) override {
     if (!configured_) return fail(ErrorCode::kInvalidInput, "start before configure");
-    expected_ = 0;
+    if (int64_t(first_line) >= frame_.lines)
+      return fail(ErrorCode::kInvalidInput, "start at line " + std::to_string(first_line) +
+                                                " of a frame of " + std::to_string(frame_.lines));
+    expected_ = first_line;
     partial_.clear();
     asked_.clear();
     stream_pos_.reset();
     scanning_ = true;
     last_progress_ = Clock::now();
-    return command({"ST", {0}});
+    return command({"ST", {int64_t(first_line)}});
   }
 
   Result<void> stop() override {

@@ -1,0 +1,330 @@
+#include "daemon/processor.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <opencv2/imgcodecs.hpp>
+
+#include "core/photo.hpp"
+#include "daemon/session.hpp"
+#include "tools/register.hpp"
+#include "tools/texture.hpp"
+
+namespace scanrig {
+
+namespace fs = std::filesystem;
+
+const char* photo_state_name(PhotoState s) {
+  switch (s) {
+    case PhotoState::kPlanned:
+      return "planned";
+    case PhotoState::kTaken:
+      return "taken";
+    case PhotoState::kRegistering:
+      return "registering";
+    case PhotoState::kRegistered:
+      return "registered";
+    case PhotoState::kFailed:
+      return "failed";
+    case PhotoState::kMissed:
+      return "missed";
+  }
+  return "?";
+}
+
+namespace {
+
+std::string photo_name(int index) {
+  char name[16];
+  std::snprintf(name, sizeof name, "%02d", index);
+  return name;
+}
+
+Result<void> replace_png(const std::string& path, const cv::Mat& img) {
+  std::vector<uint8_t> png;
+  if (img.empty() || !cv::imencode(".png", img, png, {cv::IMWRITE_PNG_COMPRESSION, 1}))
+    return fail(ErrorCode::kIo, path + ": cannot encode");
+  return replace_file(path, std::string(png.begin(), png.end()));
+}
+
+double since(std::chrono::steady_clock::time_point t) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+}
+
+}  // namespace
+
+Processor::Processor(const RigConfig& rig, std::string session_dir, const ProcessorOptions& o)
+    : rig_(rig), dir_(std::move(session_dir)), o_(o) {
+  // The half field of view across the scan lines: the photo's horizontal
+  // extent as the mount turns it, plus its yaw.
+  const double r = rig.mount.roll_deg * M_PI / 180;
+  const double across =
+      std::abs(std::cos(r)) * rig.camera.width + std::abs(std::sin(r)) * rig.camera.height;
+  half_fov_deg_ =
+      std::atan(across / 2 / rig.camera.focal_px) * 180 / M_PI + std::abs(rig.mount.yaw_deg);
+  std::error_code ec;
+  fs::create_directories(preview_dir(), ec);
+  for (int i = 0; i < std::max(1, o_.workers); ++i) workers_.emplace_back([this] { worker(); });
+}
+
+Processor::~Processor() {
+  {
+    std::lock_guard lock(m_);
+    stopping_ = true;
+    jobs_.clear();
+  }
+  cv_.notify_all();
+  for (auto& t : workers_) t.join();
+}
+
+void Processor::plan(const std::vector<double>& pan_deg) {
+  std::lock_guard lock(m_);
+  photos_.clear();
+  for (size_t i = 0; i < pan_deg.size(); ++i) {
+    PhotoProgress p;
+    p.index = int(i);
+    p.planned_pan_deg = pan_deg[i];
+    photos_.push_back(p);
+  }
+}
+
+void Processor::add_line(const ScanLine& line) {
+  {
+    std::lock_guard lock(lines_m_);
+    lines_[line.line] = line;
+  }
+  std::lock_guard lock(m_);
+  max_angle_deg_ =
+      std::max(max_angle_deg_, frame_angle_in_sweep(rig_.scanner, line.frame_angle_deg));
+  dispatch_locked();
+}
+
+void Processor::photo_taken(int index, double pan_deg, const std::string& path) {
+  std::lock_guard lock(m_);
+  if (index < 0 || index >= int(photos_.size())) return;
+  PhotoProgress& p = photos_[size_t(index)];
+  p.state = PhotoState::kTaken;
+  p.pan_deg = pan_deg;
+  p.path = path;
+  p.note.clear();
+  covered_at_.erase(index);
+  dispatch_locked();
+}
+
+void Processor::photo_missed(int index, const std::string& why) {
+  std::lock_guard lock(m_);
+  if (index < 0 || index >= int(photos_.size())) return;
+  photos_[size_t(index)].state = PhotoState::kMissed;
+  photos_[size_t(index)].note = why;
+}
+
+void Processor::scan_complete() {
+  std::lock_guard lock(m_);
+  complete_ = true;
+  dispatch_locked();
+}
+
+bool Processor::covered_locked(const PhotoProgress& p) const {
+  return complete_ || max_angle_deg_ >= p.pan_deg + half_fov_deg_ + o_.margin_deg;
+}
+
+void Processor::dispatch_locked() {
+  for (PhotoProgress& p : photos_) {
+    if (p.state != PhotoState::kTaken || !covered_locked(p)) continue;
+    p.state = PhotoState::kRegistering;
+    covered_at_[p.index] = Clock::now();
+    jobs_.push_back([this, i = p.index] { register_job(i); });
+  }
+  cv_.notify_all();
+}
+
+void Processor::write_final() {
+  std::lock_guard lock(m_);
+  jobs_.push_back([this] { final_job(); });
+  cv_.notify_all();
+}
+
+bool Processor::busy() const {
+  std::lock_guard lock(m_);
+  return running_ > 0 || !jobs_.empty();
+}
+
+void Processor::worker() {
+  for (;;) {
+    std::function<void()> job;
+    {
+      std::unique_lock lock(m_);
+      cv_.wait(lock, [&] { return stopping_ || !jobs_.empty(); });
+      if (stopping_) return;
+      job = std::move(jobs_.front());
+      jobs_.pop_front();
+      ++running_;
+    }
+    job();
+    std::lock_guard lock(m_);
+    --running_;
+  }
+}
+
+Scan Processor::snapshot() const {
+  std::lock_guard lock(lines_m_);
+  return scan_from_lines(lines_, rig_.scanner.rows, rig_.scanner.columns);
+}
+
+void Processor::register_job(int index) {
+  const auto t0 = Clock::now();
+  PhotoProgress p;
+  Clock::time_point covered;
+  {
+    std::lock_guard lock(m_);
+    p = photos_[size_t(index)];
+    covered = covered_at_[index];
+  }
+  const std::string name = photo_name(index);
+  const Scan scan = snapshot();
+  auto photo = read_photo(p.path);
+  std::optional<RegistrationReport> rep;
+  std::string problem;
+  if (!photo) {
+    problem = photo.error().message;
+  } else {
+    RegisterInputs in;
+    in.rig = rig_;
+    in.pan_deg = p.pan_deg;
+    auto r = register_and_write(scan, *photo, in, dir_ + "/registration/" + name);
+    if (r)
+      rep = std::move(*r);
+    else
+      problem = r.error().message;
+  }
+  const double register_s = since(t0);
+  const bool ok = rep && rep->success && rep->exported;
+  if (ok) {
+    // Into the preview at once: this photo's layer on the grid so far, then
+    // every layer blended.
+    std::lock_guard blend(blend_m_);
+    TextureOptions topt;
+    topt.blend = o_.preview_blend;
+    topt.threads = o_.texture_threads;
+    TextureBuilder builder(scan, topt);
+    if (auto a = builder.add_photo(name, photo->bgr, rep->exported->camera); a) {
+      layers_.push_back(builder.layers().back());
+      reports_.push_back(builder.reports().back());
+      const TextureResult preview = compose_texture(builder.grid(), layers_, reports_, topt);
+      replace_png(preview_dir() + "/texture.png", draw_photo_borders(preview));
+      replace_png(preview_dir() + "/coverage.png", draw_coverage(preview));
+    } else {
+      problem = a.error().message;
+    }
+  }
+  std::lock_guard lock(m_);
+  PhotoProgress& q = photos_[size_t(index)];
+  if (q.state != PhotoState::kRegistering) return;  // retaken meanwhile: that one counts
+  q.register_s = register_s;
+  if (rep) {
+    q.inliers = rep->inliers;
+    q.median_edge_px = rep->median_edge_after_px;
+    q.rms_px = rep->rms_px;
+  }
+  if (ok && problem.empty()) {
+    q.state = PhotoState::kRegistered;
+    q.camera = rep->exported->camera;
+    q.preview_latency_s = since(covered);
+  } else {
+    q.state = PhotoState::kFailed;
+    q.note = !problem.empty() ? problem : rep ? rep->reason : "registration failed";
+  }
+}
+
+void Processor::final_job() {
+  const auto t0 = Clock::now();
+  FinalOutputs out;
+  out.dir = dir_ + "/result";
+  std::vector<PhotoProgress> photos;
+  {
+    std::lock_guard lock(m_);
+    photos = photos_;
+  }
+  const Scan scan = snapshot();
+  TextureOptions topt;
+  topt.blend = o_.final_blend;
+  topt.threads = o_.texture_threads;
+  TextureBuilder builder(scan, topt);
+  for (const PhotoProgress& p : photos) {
+    const std::string name = photo_name(p.index);
+    ++out.photos;
+    if (p.state != PhotoState::kRegistered || !p.camera) {
+      builder.skip(name,
+                   std::string(photo_state_name(p.state)) + (p.note.empty() ? "" : ": " + p.note));
+      continue;
+    }
+    auto photo = read_photo(p.path);
+    if (!photo) {
+      builder.skip(name, photo.error().message);
+      continue;
+    }
+    if (auto r = builder.add_photo(name, photo->bgr, *p.camera); !r)
+      builder.skip(name, r.error().message);
+    else
+      ++out.registered;
+  }
+  const TextureResult result = builder.finish();
+  auto w = write_texture_outputs(scan, builder, result, topt, out.dir);
+  if (w) {
+    out.ok = true;
+    out.covered_fraction = w->covered_fraction;
+    out.texture = out.dir + "/texture.png";
+    out.borders = out.dir + "/texture_borders.png";
+    out.glb = out.dir + "/model.glb";
+    replace_png(preview_dir() + "/texture.png", draw_photo_borders(result));
+    replace_png(preview_dir() + "/coverage.png", draw_coverage(result));
+  } else {
+    out.error = w.error().message;
+  }
+  out.seconds = since(t0);
+  std::lock_guard lock(m_);
+  final_ = out;
+}
+
+std::vector<PhotoProgress> Processor::photos() const {
+  std::lock_guard lock(m_);
+  return photos_;
+}
+
+std::optional<FinalOutputs> Processor::final_outputs() const {
+  std::lock_guard lock(m_);
+  return final_;
+}
+
+nlohmann::json Processor::status() const {
+  std::lock_guard lock(m_);
+  nlohmann::json photos = nlohmann::json::array();
+  for (const PhotoProgress& p : photos_) {
+    nlohmann::json j = {{"index", p.index},
+                        {"planned_pan_deg", p.planned_pan_deg},
+                        {"state", photo_state_name(p.state)}};
+    if (std::isfinite(p.pan_deg)) j["pan_deg"] = p.pan_deg;
+    if (!p.note.empty()) j["note"] = p.note;
+    if (p.state == PhotoState::kRegistered || p.state == PhotoState::kFailed) {
+      j["median_edge_px"] = p.median_edge_px;
+      j["inliers"] = p.inliers;
+      j["rms_px"] = p.rms_px;
+      j["register_s"] = p.register_s;
+      if (p.preview_latency_s >= 0) j["preview_latency_s"] = p.preview_latency_s;
+      j["registration"] = dir_ + "/registration/" + photo_name(p.index);
+    }
+    photos.push_back(j);
+  }
+  nlohmann::json j = {{"photos", photos}, {"preview", preview_dir() + "/texture.png"}};
+  if (final_) {
+    j["result"] = {{"ok", final_->ok},           {"dir", final_->dir},
+                   {"texture", final_->texture}, {"borders", final_->borders},
+                   {"glb", final_->glb},         {"registered", final_->registered},
+                   {"photos", final_->photos},   {"covered_fraction", final_->covered_fraction},
+                   {"seconds", final_->seconds}};
+    if (!final_->error.empty()) j["result"]["error"] = final_->error;
+  }
+  return j;
+}
+
+}  // namespace scanrig

@@ -1,0 +1,122 @@
+// The daemon's incremental processing (issue 6, docs/daemon.md): scan lines
+// build the scan grid as they arrive; each photo is registered as soon as
+// the lines cover its predicted field of view plus a margin, on a bounded
+// pool of workers; each registered photo is blended into the preview
+// texture at once (SESSION/preview/, replaced atomically); when the scan and
+// every photo are done, the final texture and the textured model are written
+// (SESSION/result/). The acquisition thread only hands over lines and photo
+// files: it never waits for a worker. Photos wait on disk, not in memory.
+#pragma once
+
+#include <chrono>
+#include <condition_variable>
+#include <deque>
+#include <functional>
+#include <map>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "config/rig_config.hpp"
+#include "core/camera.hpp"
+#include "core/texture.hpp"
+#include "drivers/scanner.hpp"
+
+namespace scanrig {
+
+enum class PhotoState { kPlanned, kTaken, kRegistering, kRegistered, kFailed, kMissed };
+const char* photo_state_name(PhotoState s);
+
+struct PhotoProgress {
+  int index = 0;
+  double planned_pan_deg = 0;
+  double pan_deg = NAN;  // at the exposure
+  PhotoState state = PhotoState::kPlanned;
+  std::string note;  // why it failed or was missed
+  std::string path;  // the photo's file
+  double median_edge_px = -1, rms_px = -1;
+  int inliers = 0;
+  double register_s = 0;
+  double preview_latency_s = -1;  // from the scan covering the photo to the preview holding it
+  std::optional<OpenCvCamera> camera;
+};
+
+struct ProcessorOptions {
+  int workers = 1;
+  // Lines beyond the predicted field of view before registering: the end of
+  // the lines so far is an edge the photo does not have, kept out of its view.
+  double margin_deg = 8;
+  BlendMode preview_blend = BlendMode::kWeighted;
+  BlendMode final_blend = BlendMode::kMultiband;
+  int texture_threads = 0;
+};
+
+struct FinalOutputs {
+  bool ok = false;
+  std::string error;
+  std::string dir, texture, borders, glb;
+  int registered = 0, photos = 0;
+  double covered_fraction = 0, seconds = 0;
+};
+
+class Processor {
+ public:
+  Processor(const RigConfig& rig, std::string session_dir, const ProcessorOptions& options);
+  ~Processor();  // lets running jobs end, drops queued ones
+  Processor(const Processor&) = delete;
+  Processor& operator=(const Processor&) = delete;
+
+  void plan(const std::vector<double>& pan_deg);
+  void add_line(const ScanLine& line);  // in order; cheap
+  void photo_taken(int index, double pan_deg, const std::string& path);
+  void photo_missed(int index, const std::string& why);
+  // No more lines: every taken photo can be registered now.
+  void scan_complete();
+  // Queues the final texture and model, once every photo is settled.
+  void write_final();
+  bool busy() const;  // work queued or running
+
+  std::vector<PhotoProgress> photos() const;
+  std::optional<FinalOutputs> final_outputs() const;
+  nlohmann::json status() const;
+  // Where the preview files are: SESSION/preview/texture.png, coverage.png.
+  std::string preview_dir() const { return dir_ + "/preview"; }
+
+ private:
+  using Clock = std::chrono::steady_clock;
+  void dispatch_locked();
+  bool covered_locked(const PhotoProgress& p) const;
+  void register_job(int index);
+  void final_job();
+  Scan snapshot() const;
+  void worker();
+
+  RigConfig rig_;
+  std::string dir_;
+  ProcessorOptions o_;
+  double half_fov_deg_ = 30;
+
+  mutable std::mutex m_;  // photos_, jobs_, state
+  std::condition_variable cv_;
+  std::vector<PhotoProgress> photos_;
+  std::map<int, Clock::time_point> covered_at_;
+  std::deque<std::function<void()>> jobs_;
+  int running_ = 0;
+  bool stopping_ = false, complete_ = false;
+  double max_angle_deg_ = -1e9;
+  std::optional<FinalOutputs> final_;
+
+  mutable std::mutex lines_m_;
+  std::map<uint32_t, ScanLine> lines_;
+
+  std::mutex blend_m_;  // one blend at a time; the layers blended so far
+  std::vector<PhotoLayer> layers_;
+  std::vector<PhotoReport> reports_;
+
+  std::vector<std::thread> workers_;
+};
+
+}  // namespace scanrig

@@ -1,0 +1,35 @@
+// The simulated rig (`scanrig-sim rig`): one simulated world, and the
+// scanner, the camera and the GPIO chip that the daemon's configuration
+// names, each served where that configuration says the daemon will look —
+// the scanner on its TCP address or on a pseudo-terminal at its serial
+// device path, the camera and the chip on the Unix sockets of their
+// `sim:PATH` devices (drivers/remote/). The camera shows the world from
+// where the scanner simulator's head points when its trigger edge arrives
+// (or when it grabs a frame): the daemon never says what to render.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <string>
+
+#include "simulators/lms_sim.hpp"
+#include "simulators/worlds.hpp"
+
+namespace scanrig::sim {
+
+struct RigSimOptions {
+  std::string config;  // the daemon's scanrig.toml
+  uint32_t seed = 1;
+  SceneKind scene = SceneKind::kLaboratory;
+  double line_rate_hz = 20;  // the instrument's frame scan: one line per column
+  LmsFaults faults;
+  int camera_quiet_after = -1;  // frames the camera makes before it stops answering (-1: never)
+  std::string truth_dir;        // ground truth: texture.png, scan.ptx, frame-SEQ.json per frame
+  int threads = 0;              // rendering threads (0: all cores)
+};
+
+// Runs until `stop`; prints one line when everything is served. Returns a
+// process exit code (2: the configuration cannot be served).
+int run_rig(const RigSimOptions& options, const std::atomic<bool>& stop);
+
+}  // namespace scanrig::sim
