@@ -48,6 +48,9 @@ const char* state_name(State s) {
   return "?";
 }
 
+// A shot this far from its planned angle is taken again after the scan.
+constexpr double kLateShotDeg = 2.0;
+
 json error_reply(const std::string& message) { return {{"ok", false}, {"error", message}}; }
 
 // A session name as the daemon makes them: no path separators, no dots first.
@@ -131,27 +134,7 @@ class DaemonImpl final : public Daemon {
     }
     open_camera();
 
-    // GPIO: the trigger line and the status LED, when configured.
-    const bool gpio_trigger = cfg_.camera_device.trigger == "gpio";
-    if (gpio_trigger || !cfg_.gpio.led_line.empty()) {
-      Result<std::unique_ptr<Gpio>> chip = std::unique_ptr<Gpio>();
-      if (auto remote = remote_device_path(cfg_.gpio.chip))
-        chip = open_remote_gpio(*remote);
-      else
-        chip = open_gpiod_chip(cfg_.gpio.chip);
-      if (!chip) return std::unexpected(chip.error());
-      gpio_ = std::move(*chip);
-      if (gpio_trigger) {
-        auto t = gpio_->output({cfg_.gpio.trigger_line, "scanrigd", cfg_.gpio.trigger_active_low});
-        if (!t) return std::unexpected(t.error());
-        trigger_ = std::move(*t);
-      }
-      if (!cfg_.gpio.led_line.empty()) {
-        auto l = gpio_->output({cfg_.gpio.led_line, "scanrigd", cfg_.gpio.led_active_low});
-        if (!l) return std::unexpected(l.error());
-        led_ = std::make_unique<StatusLed>(std::move(*l));
-      }
-    }
+    open_gpio();
     show_led(State::kIdle);
     return {};
   }
@@ -222,6 +205,43 @@ class DaemonImpl final : public Daemon {
       if (auto r = camera_->set_gain(cfg_.camera_device.gain); !r)
         spdlog::warn("camera gain: {}", r.error().message);
     camera_ok_ = true;
+    return true;
+  }
+
+  // GPIO: the trigger line and the status LED, when configured. A chip
+  // that is not there yet is reported in `status` and tried again at start.
+  bool open_gpio() {
+    const bool gpio_trigger = cfg_.camera_device.trigger == "gpio";
+    if (!gpio_trigger && cfg_.gpio.led_line.empty()) return true;
+    if (trigger_ || (!gpio_trigger && led_)) return true;
+    auto fail_with = [&](const std::string& why) {
+      std::lock_guard lock(state_m_);
+      gpio_error_ = why;
+      spdlog::warn("gpio: {}", why);
+      return false;
+    };
+    if (!gpio_) {
+      Result<std::unique_ptr<Gpio>> chip = std::unique_ptr<Gpio>();
+      if (auto remote = remote_device_path(cfg_.gpio.chip))
+        chip = open_remote_gpio(*remote);
+      else
+        chip = open_gpiod_chip(cfg_.gpio.chip);
+      if (!chip) return fail_with(chip.error().message);
+      gpio_ = std::move(*chip);
+    }
+    if (gpio_trigger && !trigger_) {
+      auto t = gpio_->output({cfg_.gpio.trigger_line, "scanrigd", cfg_.gpio.trigger_active_low});
+      if (!t) return fail_with(t.error().message);
+      trigger_ = std::move(*t);
+    }
+    if (!cfg_.gpio.led_line.empty() && !led_) {
+      auto l = gpio_->output({cfg_.gpio.led_line, "scanrigd", cfg_.gpio.led_active_low});
+      if (!l) return fail_with(l.error().message);
+      led_ = std::make_unique<StatusLed>(std::move(*l));
+      show_led(state_);
+    }
+    std::lock_guard lock(state_m_);
+    gpio_error_.clear();
     return true;
   }
 
@@ -429,6 +449,12 @@ class DaemonImpl final : public Daemon {
     lines_this_run_ = 0;
     scan_started_ = Clock::now();
     if (!camera_ok_) open_camera();
+    if (!open_gpio() && cfg_.camera_device.trigger == "gpio") {
+      const std::string id = info.id, why = gpio_error_;
+      drop_session();
+      enter_error("gpio: " + why);
+      return error_reply("start: the camera's trigger line: " + why + " (session " + id + " kept)");
+    }
     if (int(first_line) >= cfg_.scanner.columns) {  // every line is there already
       set_state(State::kFinishing);
       return {{"ok", true}, {"session", info.id}, {"dir", info.dir}, {"first_line", first_line}};
@@ -690,6 +716,15 @@ class DaemonImpl final : public Daemon {
       std::lock_guard lock(state_m_);
       proc = processor_;
     }
+    // A photo the camera delivered long after the head passed its angle
+    // (a slow camera, a retried trigger) shows the wrong place: kept, but
+    // taken again after the scan.
+    const double late_deg = std::abs(p.pan_deg - job.planned_deg);
+    if (!job.retake && late_deg > kLateShotDeg) {
+      out.why = "taken " + std::to_string(late_deg) + " degrees from its planned angle";
+      spdlog::warn("photo {:02d}: {}", job.index, out.why);
+      return out;
+    }
     if (proc) proc->photo_taken(job.index, p.pan_deg, dir + "/photos/" + name + ".png");
     spdlog::info("photo {:02d}: taken at {:.3f} deg (planned {:.3f}), frame {}", job.index,
                  p.pan_deg, job.planned_deg, p.sequence);
@@ -812,6 +847,10 @@ class DaemonImpl final : public Daemon {
                    {"damaged", p.camera.damaged},
                    {"reopens", p.camera.reopens}};
     if (!camera_error.empty()) j["camera"]["error"] = camera_error;
+    {
+      std::lock_guard lock(state_m_);
+      if (!gpio_error_.empty()) j["gpio_error"] = gpio_error_;
+    }
     int registered = 0;
     if (proc) {
       const json ps = proc->status();
@@ -875,7 +914,7 @@ class DaemonImpl final : public Daemon {
   std::mutex state_m_;  // what the control thread reads
   Published published_;
   std::shared_ptr<Processor> processor_;
-  std::string camera_error_;
+  std::string camera_error_, gpio_error_;
 };
 
 }  // namespace

@@ -318,6 +318,14 @@ std::vector<SessionInfo> list_sessions(const std::string& root,
       if (problems) problems->push_back(info.error().message);
       continue;
     }
+    // An interrupted session's manifest is older than its lines: count them.
+    if (info->state == SessionState::kScanning) {
+      uint64_t lines = 0;
+      auto got = read_records(
+          info->dir + "/lines.log",
+          [&](uint32_t type, std::span<const uint8_t>) { lines += type == kLineRecord; });
+      if (got) info->lines_stored = lines;
+    }
     out.push_back(*info);
   }
   if (ec && problems) problems->push_back(root + ": " + ec.message());

@@ -9,6 +9,8 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <fstream>
+#include <iomanip>
 #include <memory>
 #include <opencv2/imgcodecs.hpp>
 #include <optional>
@@ -140,6 +142,9 @@ int run_rig(const RigSimOptions& o, const std::atomic<bool>& stop) {
     std::snprintf(name, sizeof name, "frame-%06u.json", sequence);
     if (auto r = write_truth_json((fs::path(truth_dir) / name).string(), camera_at(pan_deg)); !r)
       std::fprintf(stderr, "scanrig-sim rig: %s\n", r.error().message.c_str());
+    std::ofstream log(fs::path(truth_dir) / "frames.jsonl", std::ios::app);
+    log << "{\"sequence\": " << sequence << ", \"pan_deg\": " << std::setprecision(10) << pan_deg
+        << ", \"truth\": \"" << name << "\"}\n";
   });
 
   std::vector<std::string> lines;

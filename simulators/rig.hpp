@@ -24,8 +24,10 @@ struct RigSimOptions {
   double line_rate_hz = 20;  // the instrument's frame scan: one line per column
   LmsFaults faults;
   int camera_quiet_after = -1;  // frames the camera makes before it stops answering (-1: never)
-  std::string truth_dir;        // ground truth: texture.png, scan.ptx, frame-SEQ.json per frame
-  int threads = 0;              // rendering threads (0: all cores)
+  // Ground truth: texture.png, scan.ptx, and per frame frame-SEQ.json (the
+  // camera) and a line of frames.jsonl (sequence, pan angle).
+  std::string truth_dir;
+  int threads = 0;  // rendering threads (0: all cores)
 };
 
 // Runs until `stop`; prints one line when everything is served. Returns a

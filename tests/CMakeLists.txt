@@ -84,3 +84,11 @@ add_test(NAME Systemd.UnitVerifiesCleanAndRatesAtMost2
                  ${PROJECT_SOURCE_DIR}/systemd/scanrig.service $<TARGET_FILE:scanrig>)
 set_tests_properties(Systemd.UnitVerifiesCleanAndRatesAtMost2 PROPERTIES
                      LABELS functional SKIP_RETURN_CODE 77)
+
+# scanrigd in its own process against scanrig-sim rig.
+scanrig_test(scanrigd_tests LABEL functional
+  SOURCES daemon/test_scanrigd.cpp
+  LIBS scanrig_daemon)
+target_compile_definitions(scanrigd_tests PRIVATE
+  SCANRIGD_BIN="$<TARGET_FILE:scanrigd>" SCANRIG_SIM_BIN="$<TARGET_FILE:scanrig-sim>")
+add_dependencies(scanrigd_tests scanrigd scanrig-sim)

@@ -1,0 +1,497 @@
+// scanrigd in its own process against the simulated rig (scanrig-sim rig),
+// both as a user runs them: a whole scan, a pulled scanner cable, kill -9
+// and resume, a camera that stops answering, bad configurations, bad
+// control requests, and systemd's watchdog. The rig writes its ground truth
+// (the true camera of every frame) beside, so the photos' angles and the
+// registered cameras are checked against it.
+#include <fcntl.h>
+#include <gtest/gtest.h>
+#include <netinet/in.h>
+#include <signal.h>
+#include <sys/socket.h>
+#include <sys/un.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <opencv2/imgcodecs.hpp>
+#include <sstream>
+#include <thread>
+
+#include "core/camera_io.hpp"
+#include "core/ptx.hpp"
+#include "daemon/control.hpp"
+
+namespace scanrig {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using namespace std::chrono_literals;
+using Clock = std::chrono::steady_clock;
+
+// A child process with its output in a log file; killed when dropped.
+class Child {
+ public:
+  Child() = default;
+  Child(const std::vector<std::string>& argv, const std::string& log,
+        const std::vector<std::string>& env = {}) {
+    pid_ = ::fork();
+    if (pid_ == 0) {
+      const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+      ::dup2(fd, 1);
+      ::dup2(fd, 2);
+      for (const auto& e : env) ::putenv(const_cast<char*>(e.c_str()));
+      std::vector<char*> args;
+      for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+      args.push_back(nullptr);
+      ::execv(args[0], args.data());
+      ::_exit(127);
+    }
+  }
+  Child(Child&& o) noexcept : pid_(std::exchange(o.pid_, -1)) {}
+  Child& operator=(Child&& o) noexcept {
+    std::swap(pid_, o.pid_);
+    return *this;
+  }
+  ~Child() {
+    if (pid_ > 0) {
+      ::kill(pid_, SIGKILL);
+      ::waitpid(pid_, nullptr, 0);
+    }
+  }
+  // The exit code, or -1 if it is still running after `timeout`.
+  int wait(std::chrono::milliseconds timeout) {
+    const auto end = Clock::now() + timeout;
+    while (pid_ > 0) {
+      int st = 0;
+      if (::waitpid(pid_, &st, WNOHANG) == pid_) {
+        pid_ = -1;
+        return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+      }
+      if (Clock::now() > end) return -1;
+      std::this_thread::sleep_for(20ms);
+    }
+    return -1;
+  }
+  void signal(int sig) const { ::kill(pid_, sig); }
+  bool running() const { return pid_ > 0 && ::kill(pid_, 0) == 0; }
+
+ private:
+  pid_t pid_ = -1;
+};
+
+std::string slurp(const std::string& path) {
+  std::ifstream f(path);
+  std::stringstream s;
+  s << f.rdbuf();
+  return s.str();
+}
+
+int free_tcp_port() {
+  const int s = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  ::bind(s, reinterpret_cast<sockaddr*>(&a), sizeof a);
+  socklen_t n = sizeof a;
+  ::getsockname(s, reinterpret_cast<sockaddr*>(&a), &n);
+  ::close(s);
+  return ntohs(a.sin_port);
+}
+
+// A rig at reduced resolution (the paper's angular resolution, half the
+// frame's lines and a quarter of the photo), its daemon, and helpers.
+class Rig : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = (fs::temp_directory_path() /
+            ("scanrigd-" +
+             std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()) + "-" +
+             std::to_string(::getpid())))
+               .string();
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+    config_ = dir_ + "/scanrig.toml";
+    write_config("");
+  }
+  void TearDown() override {
+    daemon_ = Child();
+    rig_ = Child();
+    if (!HasFailure()) fs::remove_all(dir_);
+  }
+
+  // The configuration, with `from` replaced by `to` (to make it wrong).
+  void write_config(const std::string& extra, const std::string& from = "",
+                    const std::string& to = "") {
+    std::ostringstream f;
+    // Paper-sized cells and photos over half the frame, or (for the tests
+    // that need no registration) half the resolution and a quarter of the photo.
+    if (paper_)
+      f << "[scanner]\nrows = 444\ncolumns = 925\nazimuth_span_deg = 166.5\n"
+        << "[camera]\nwidth = 1536\nheight = 1024\nfocal_px = 1400\n";
+    else
+      f << "[scanner]\nrows = 222\ncolumns = 462\nazimuth_span_deg = 166.5\n"
+        << "[camera]\nwidth = 768\nheight = 512\nfocal_px = 700\n";
+    f << "[mount]\noffset_m = [0.04, 0.0, 0.26]\n"
+      << "[link]\ntransport = \"tcp\"\naddress = \"127.0.0.1:" << port_ << "\"\n"
+      << "[camera_device]\ndevice = \"sim:" << dir_ << "/devices.sock\"\ntrigger = \"gpio\"\n"
+      << "timeout_ms = 1500\n"
+      << "[gpio]\nchip = \"sim:" << dir_ << "/devices.sock\"\ntrigger_line = \"CAM_TRIGGER\"\n"
+      << "led_line = \"STATUS_LED\"\n"
+      << "[storage]\npath = \"" << dir_ << "/sessions\"\n"
+      << "[control]\nsocket = \"" << dir_ << "/control.sock\"\ngroup = \"\"\nthreads = 1\n"
+      << extra;
+    std::string text = f.str();
+    if (!from.empty()) {
+      const auto at = text.find(from);
+      ASSERT_NE(at, std::string::npos) << from;
+      text.replace(at, from.size(), to);
+    }
+    std::ofstream(config_) << text;
+  }
+
+  void start_rig(const std::vector<std::string>& faults = {}) {
+    std::vector<std::string> argv = {SCANRIG_SIM_BIN, "rig", "--config",  config_,
+                                     "--seed",        "3",   "--truth",   dir_ + "/truth",
+                                     "--line-rate",   "60",  "--threads", "1"};
+    argv.insert(argv.end(), faults.begin(), faults.end());
+    rig_ = Child(argv, dir_ + "/rig.log");
+    const auto end = Clock::now() + 60s;
+    while (slurp(dir_ + "/rig.log").find("ready") == std::string::npos) {
+      ASSERT_TRUE(rig_.running()) << slurp(dir_ + "/rig.log");
+      ASSERT_LT(Clock::now(), end) << "the simulated rig did not come up";
+      std::this_thread::sleep_for(50ms);
+    }
+  }
+
+  void start_daemon(const std::vector<std::string>& args = {},
+                    const std::vector<std::string>& env = {}) {
+    std::vector<std::string> argv = {SCANRIGD_BIN, "--config", config_};
+    argv.insert(argv.end(), args.begin(), args.end());
+    daemon_ = Child(argv, dir_ + "/daemon.log", env);
+    const auto end = Clock::now() + 30s;
+    while (!ask({{"cmd", "status"}})) {
+      ASSERT_TRUE(daemon_.running()) << slurp(dir_ + "/daemon.log");
+      ASSERT_LT(Clock::now(), end) << "scanrigd did not answer";
+      std::this_thread::sleep_for(50ms);
+    }
+  }
+
+  std::optional<json> ask(const json& req) {
+    auto r = control_request(dir_ + "/control.sock", req, 20s);
+    if (!r) return std::nullopt;
+    return *r;
+  }
+
+  json status() {
+    auto s = ask({{"cmd", "status"}});
+    EXPECT_TRUE(s) << "no status";
+    return s.value_or(json{{"state", "?"}});
+  }
+
+  // Polls until `done(status)`, or fails after `timeout`.
+  json wait_for(const std::function<bool(const json&)>& done, std::chrono::seconds timeout,
+                const std::string& what) {
+    const auto end = Clock::now() + timeout;
+    for (;;) {
+      const json s = status();
+      if (done(s)) return s;
+      if (Clock::now() > end) {
+        ADD_FAILURE() << what << " did not happen; status: " << s.dump(1) << "\ndaemon log:\n"
+                      << slurp(dir_ + "/daemon.log");
+        return s;
+      }
+      std::this_thread::sleep_for(200ms);
+    }
+  }
+
+  json run_scan(int photos, std::chrono::seconds timeout = 240s) {
+    auto r = ask({{"cmd", "start"}, {"plan", {{"photos", photos}}}});
+    EXPECT_TRUE(r && (*r)["ok"] == true) << (r ? r->dump() : "no reply");
+    return wait_for([](const json& s) { return s["state"] == "idle" && s.contains("result"); },
+                    timeout, "the scan's end");
+  }
+
+  // Pan angles of the frames the camera made, by sequence number.
+  std::map<uint32_t, double> truth_pans() {
+    std::map<uint32_t, double> out;
+    std::ifstream f(dir_ + "/truth/frames.jsonl");
+    for (std::string line; std::getline(f, line);) {
+      const json j = json::parse(line);
+      out[j["sequence"].get<uint32_t>()] = j["pan_deg"].get<double>();
+    }
+    return out;
+  }
+
+  bool paper_ = false;
+  std::string dir_, config_;
+  int port_ = free_tcp_port();
+  Child rig_, daemon_;
+};
+
+// Median distance, in photo pixels, between the scan points a camera sees
+// projected by it and by the true camera.
+double reprojection_error_px(const Scan& scan, const OpenCvCamera& truth, const OpenCvCamera& est) {
+  std::vector<double> e;
+  for (int r = 0; r < scan.rows; ++r)
+    for (int c = 0; c < scan.cols; ++c) {
+      if (!scan.valid(r, c)) continue;
+      const cv::Vec3f p = scan.xyz_m(r, c);
+      const Eigen::Vector3d X(p[0], p[1], p[2]);
+      const auto a = truth.project(X);
+      if (!a || a->x() < 0 || a->y() < 0 || a->x() >= truth.width || a->y() >= truth.height)
+        continue;
+      const auto b = est.project(X);
+      e.push_back(b ? (*a - *b).norm() : 1e6);
+    }
+  if (e.empty()) return 1e9;
+  std::nth_element(e.begin(), e.begin() + long(e.size() / 2), e.end());
+  return e[e.size() / 2];
+}
+
+TEST_F(Rig, WholeScanTakesEveryPhotoAtItsAngleRegistersAndWritesTheModel) {
+  paper_ = true;
+  write_config("");
+  start_rig();
+  start_daemon();
+  const json s = run_scan(4);
+  ASSERT_EQ(s["state"], "idle");
+  EXPECT_EQ(s["photos_taken"], 4);
+  EXPECT_EQ(s["lines"], 925);
+  const std::string session = s["session_dir"];
+  // A finished session is a station dataset.
+  auto scan = read_ptx_scan(session + "/scan.ptx");
+  ASSERT_TRUE(scan) << scan.error().message;
+  auto truth_scan = read_ptx_scan(dir_ + "/truth/scan.ptx");
+  ASSERT_TRUE(truth_scan);
+  EXPECT_EQ(scan->valid_count(), truth_scan->valid_count());
+  const cv::Mat texture = cv::imread(s["result"]["texture"].get<std::string>());
+  EXPECT_EQ(texture.size(), cv::Size(925, 444));
+  EXPECT_TRUE(fs::file_size(s["result"]["glb"].get<std::string>()) > 1000);
+  EXPECT_TRUE(fs::exists(s["result"]["borders"].get<std::string>()));
+
+  // Each photo was exposed where the daemon says the head was, and each is
+  // either registered or failed with a reason.
+  const auto pans = truth_pans();
+  int registered = 0;
+  for (const json& p : s["photos"]) {
+    const int i = p["index"];
+    char name[16];
+    std::snprintf(name, sizeof name, "/photos/%02d.json", i);
+    const json meta = json::parse(slurp(session + name));
+    const uint32_t seq = meta["sequence"];
+    ASSERT_TRUE(pans.count(seq)) << "photo " << i << ": no frame " << seq << " in the truth";
+    EXPECT_NEAR(meta["pan_deg"].get<double>(), pans.at(seq), 0.25) << "photo " << i;
+    EXPECT_NEAR(meta["planned_pan_deg"].get<double>(), pans.at(seq), 1.0) << "photo " << i;
+    ASSERT_TRUE(p["state"] == "registered" || p["state"] == "failed") << p.dump();
+    EXPECT_TRUE(fs::exists(p["registration"].get<std::string>() + "/report.json")) << p.dump();
+    if (p["state"] == "failed") {
+      EXPECT_FALSE(p.value("note", "").empty()) << p.dump();
+      continue;
+    }
+    ++registered;
+    auto cam = read_camera_yml(p["registration"].get<std::string>() + "/camera.yml");
+    ASSERT_TRUE(cam) << cam.error().message;
+    char tname[32];
+    std::snprintf(tname, sizeof tname, "/truth/frame-%06u.json", seq);
+    auto truth = read_truth_json(dir_ + tname);
+    ASSERT_TRUE(truth) << truth.error().message;
+    const double err = reprojection_error_px(*scan, *truth, cam->camera);
+    std::printf("photo %d: registered, %.2f px from the true camera (edge %.2f px)\n", i, err,
+                p["median_edge_px"].get<double>());
+    // Issue 3's target is 2 px; a camera that passed the gate is at least
+    // not far off (the registration's accuracy is measured in its benchmark).
+    EXPECT_LT(err, 8.0) << "photo " << i;
+  }
+  // How many pass the gate is the registration engine's (issue 3): reported, not asserted.
+  std::printf("%d of %zu photos registered\n", registered, s["photos"].size());
+  EXPECT_EQ(s["result"]["registered"], registered);
+}
+
+TEST_F(Rig, AScannerThatHangsUpMidScanIsReconnectedAndNoLineIsLost) {
+  start_rig({"--drop-after", "150", "--drop-after", "300"});
+  start_daemon();
+  const json s = run_scan(2);
+  EXPECT_EQ(s["lines"], 462);
+  EXPECT_GE(s["scanner"]["reconnects"].get<int>(), 2);
+  auto scan = read_ptx_scan(s["session_dir"].get<std::string>() + "/scan.ptx");
+  ASSERT_TRUE(scan);
+  auto truth = read_ptx_scan(dir_ + "/truth/scan.ptx");
+  EXPECT_EQ(scan->valid_count(), truth->valid_count());
+}
+
+TEST_F(Rig, KillNineMidScanThenResumeKeepsEveryIntactLineAndCompletes) {
+  start_rig();
+  start_daemon();
+  auto r = ask({{"cmd", "start"}, {"plan", {{"photos", 3}}}});
+  ASSERT_TRUE(r && (*r)["ok"] == true);
+  const std::string id = (*r)["session"];
+  const json before =
+      wait_for([](const json& s) { return s["lines"].get<int>() >= 200; }, 60s, "200 lines");
+  daemon_.signal(SIGKILL);
+  ASSERT_EQ(daemon_.wait(5s), 128 + SIGKILL);
+  start_daemon();
+  auto list = ask({{"cmd", "sessions"}});
+  ASSERT_TRUE(list);
+  ASSERT_EQ((*list)["sessions"].size(), 1u);
+  const json& stored = (*list)["sessions"][0];
+  EXPECT_EQ(stored["id"], id);
+  EXPECT_EQ(stored["state"], "interrupted");
+  EXPECT_GE(stored["lines"].get<int>(), before["lines"].get<int>());
+  r = ask({{"cmd", "resume"}, {"id", id}});
+  ASSERT_TRUE(r && (*r)["ok"] == true) << (r ? r->dump() : "");
+  EXPECT_EQ((*r)["first_line"], stored["lines"]);
+  const json s =
+      wait_for([](const json& st) { return st["state"] == "idle" && st.contains("result"); }, 240s,
+               "the resumed scan's end");
+  EXPECT_EQ(s["lines"], 462);
+  EXPECT_EQ(s["photos_taken"], 3);
+  auto scan = read_ptx_scan(s["session_dir"].get<std::string>() + "/scan.ptx");
+  ASSERT_TRUE(scan);
+  auto truth = read_ptx_scan(dir_ + "/truth/scan.ptx");
+  EXPECT_EQ(scan->valid_count(), truth->valid_count());
+  // A finished session cannot be resumed again.
+  r = ask({{"cmd", "resume"}, {"id", id}});
+  ASSERT_TRUE(r);
+  EXPECT_EQ((*r)["ok"], false);
+  EXPECT_NE((*r)["error"].get<std::string>().find("finished"), std::string::npos);
+}
+
+TEST_F(Rig, ACameraThatStopsAnsweringIsRetriedThenReportedAndTheScanStillEnds) {
+  start_rig({"--camera-quiet-after", "1"});
+  start_daemon();
+  const json s = run_scan(3);
+  EXPECT_EQ(s["photos_taken"], 1);
+  int missed = 0;
+  for (const json& p : s["photos"])
+    if (p["state"] == "missed") {
+      ++missed;
+      EXPECT_NE(p.value("note", "").find("camera"), std::string::npos) << p.dump();
+    }
+  EXPECT_EQ(missed, 2);
+  EXPECT_TRUE(s["camera"].contains("error")) << s["camera"].dump();
+  EXPECT_GE(s["camera"]["timeouts"].get<int>(), 2);  // tried again, in the scan and after it
+  EXPECT_TRUE(fs::exists(s["result"]["glb"].get<std::string>()));
+  EXPECT_NE(slurp(dir_ + "/daemon.log").find("retaking"), std::string::npos);
+}
+
+TEST_F(Rig, BadConfigurationsAreRefusedNamingFileLineAndKey) {
+  auto refused = [&](const std::string& from, const std::string& to, const std::string& expect) {
+    write_config("", from, to);
+    Child d({SCANRIGD_BIN, "--config", config_}, dir_ + "/bad.log");
+    EXPECT_EQ(d.wait(20s), 2) << to;
+    const std::string log = slurp(dir_ + "/bad.log");
+    EXPECT_NE(log.find(expect), std::string::npos) << to << "\n" << log;
+    fs::remove(dir_ + "/bad.log");
+  };
+  refused("[storage]\n", "[storage]\nfsync = \"sometimes\"\n",
+          "scanrig.toml:23: key 'storage.fsync'");
+  refused("[storage]\n", "[processing]\nblend = 3\n[storage]\n", "processing");
+  refused("led_line", "led_scanning = \"blink fast\"\nled_line", "led_scanning");
+  refused("trigger_line = \"CAM_TRIGGER\"", "trigger_line = \"\"", "trigger_line");
+  refused("threads = 1", "threads = \"two\"", "threads");
+  refused("group = \"\"", "group = \"\"\nsocket = \"x\"", "socket");
+  refused("rows = 222", "rows = -5", "rows");
+  write_config("", "control.sock", std::string(120, 'x'));
+  Child d({SCANRIGD_BIN, "--config", config_}, dir_ + "/bad.log");
+  EXPECT_EQ(d.wait(20s), 2);
+  EXPECT_NE(slurp(dir_ + "/bad.log").find("socket"), std::string::npos) << slurp(dir_ + "/bad.log");
+  Child missing({SCANRIGD_BIN, "--config", dir_ + "/none.toml"}, dir_ + "/missing.log");
+  EXPECT_EQ(missing.wait(20s), 2);
+  EXPECT_NE(slurp(dir_ + "/missing.log").find("none.toml"), std::string::npos);
+}
+
+TEST_F(Rig, BadControlRequestsGetJsonErrorsAndTheDaemonCarriesOn) {
+  start_daemon();  // no rig: the daemon starts anyway, and says what is missing
+  auto err = [&](const json& req, const std::string& expect) {
+    auto r = ask(req);
+    ASSERT_TRUE(r) << req.dump();
+    EXPECT_EQ((*r)["ok"], false) << req.dump();
+    EXPECT_NE((*r)["error"].get<std::string>().find(expect), std::string::npos)
+        << req.dump() << " -> " << r->dump();
+  };
+  err({{"cmd", "fly"}}, "unknown command");
+  err({{"cmd", "stop"}}, "nothing to stop");
+  err({{"cmd", "start"}, {"plan", {{"photos", 0}}}}, "1-64");
+  err({{"cmd", "start"}, {"plan", {{"pan_deg", {10, "x"}}}}}, "numbers");
+  err({{"cmd", "start"}, {"plan", {{"pan_deg", {500}}}}}, "outside the frame");
+  err({{"cmd", "start"}, {"plan", "all"}}, "plan must be");
+  err({{"cmd", "resume"}, {"id", "../../etc"}}, "session name");
+  err({{"cmd", "resume"}, {"id", "nope"}}, "nope");
+  err({{"cmd", "session"}}, "id");
+  err({{"cmd", "start"}}, "trigger line");  // no rig there: the error says what is missing
+  // Raw garbage on the socket.
+  const int s = ::socket(AF_UNIX, SOCK_STREAM, 0);
+  sockaddr_un a{};
+  a.sun_family = AF_UNIX;
+  std::snprintf(a.sun_path, sizeof a.sun_path, "%s", (dir_ + "/control.sock").c_str());
+  ASSERT_EQ(::connect(s, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
+  const std::string junk = "{not json\n[1,2]\n";
+  ASSERT_EQ(::write(s, junk.data(), junk.size()), ssize_t(junk.size()));
+  std::string got;
+  char buf[512];
+  const auto end = Clock::now() + 5s;
+  while (std::count(got.begin(), got.end(), '\n') < 2 && Clock::now() < end) {
+    const ssize_t n = ::recv(s, buf, sizeof buf, MSG_DONTWAIT);
+    if (n > 0) got.append(buf, size_t(n));
+    std::this_thread::sleep_for(10ms);
+  }
+  ::close(s);
+  EXPECT_EQ(std::count(got.begin(), got.end(), '\n'), 2) << got;
+  EXPECT_NE(got.find("\"ok\":false"), std::string::npos) << got;
+  // A session that is interrupted (the scanner was not there) stays listed.
+  auto list = ask({{"cmd", "sessions"}});
+  ASSERT_TRUE(list);
+  EXPECT_EQ((*list)["sessions"].size(), 1u);
+  EXPECT_EQ(status()["state"], "error");
+}
+
+TEST_F(Rig, TheWatchdogIsPingedFromTheLoopAndStopsWhenTheLoopIsStuck) {
+  start_rig();
+  // systemd's side: a datagram socket the daemon notifies.
+  const std::string path = dir_ + "/notify.sock";
+  const int s = ::socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0);
+  sockaddr_un a{};
+  a.sun_family = AF_UNIX;
+  std::snprintf(a.sun_path, sizeof a.sun_path, "%s", path.c_str());
+  ASSERT_EQ(::bind(s, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
+  start_daemon({"--debug-stall-after-lines", "100"},
+               {"NOTIFY_SOCKET=" + path, "WATCHDOG_USEC=400000"});
+  auto messages_for = [&](std::chrono::milliseconds span) {
+    std::vector<std::string> out;
+    const auto end = Clock::now() + span;
+    char buf[4096];
+    while (Clock::now() < end) {
+      const ssize_t n = ::recv(s, buf, sizeof buf, MSG_DONTWAIT);
+      if (n > 0)
+        out.emplace_back(buf, size_t(n));
+      else
+        std::this_thread::sleep_for(5ms);
+    }
+    return out;
+  };
+  auto pings = [](const std::vector<std::string>& m) {
+    return std::count_if(m.begin(), m.end(), [](const std::string& x) {
+      return x.find("WATCHDOG=1") != std::string::npos;
+    });
+  };
+  const auto idle = messages_for(1500ms);
+  EXPECT_GE(pings(idle), 4) << "idle, the loop pings every 200 ms";
+  auto r = ask({{"cmd", "start"}, {"plan", {{"photos", 2}}}});
+  ASSERT_TRUE(r && (*r)["ok"] == true);
+  std::this_thread::sleep_for(3s);  // 100 lines at 60 lines/s, then stuck
+  char drain[4096];
+  while (::recv(s, drain, sizeof drain, MSG_DONTWAIT) > 0) {
+  }
+  const auto stuck = messages_for(1500ms);
+  EXPECT_EQ(pings(stuck), 0) << "a stuck loop must not vouch for itself";
+  // The control thread still answers: the watchdog is what notices.
+  EXPECT_EQ(status()["state"], "scanning");
+  ::close(s);
+}
+
+}  // namespace
+}  // namespace scanrig
