@@ -255,6 +255,16 @@ RigConfig parse_tables(const toml::table& root, const std::string& file) {
     r.integer("threads", c.control.threads, 0, 256);
     r.finish();
   }
+  if (const toml::table* t = section("processing")) {
+    TableReader r(*t, "processing.", file);
+    // (one_of's list lives as long as the call it is written in.)
+    r.text("blend", c.processing.blend,
+           one_of({"average", "rectangular", "weighted", "multiband"}));
+    r.text("preview_blend", c.processing.preview_blend,
+           one_of({"average", "rectangular", "weighted", "multiband"}));
+    r.number("margin_deg", c.processing.margin_deg, 0, 90);
+    r.finish();
+  }
   if (c.camera_device.trigger == "gpio" && c.gpio.trigger_line.empty())
     throw ConfigError(file +
                       ": key 'camera_device.trigger' is gpio but 'gpio.trigger_line' is empty");
@@ -367,6 +377,13 @@ std::string format_rig_config(const RigConfig& c) {
     o << "socket = " << q(c.control.socket) << "\n";
     o << "group = " << q(c.control.group) << "\n";
     o << "threads = " << c.control.threads << "\n";
+  }
+  if (!(c.processing == d.processing)) {
+    o << "\n[processing]\n";
+    o << "blend = " << q(c.processing.blend)
+      << "   # average | rectangular | weighted | multiband\n";
+    o << "preview_blend = " << q(c.processing.preview_blend) << "\n";
+    o << "margin_deg = " << c.processing.margin_deg << "\n";
   }
   return o.str();
 }

@@ -81,6 +81,15 @@ struct ControlConfig {
   bool operator==(const ControlConfig&) const = default;
 };
 
+// What the daemon does with the photos as they come (scanrigd).
+struct ProcessingConfig {
+  std::string blend =
+      "multiband";  // the final texture: average | rectangular | weighted | multiband
+  std::string preview_blend = "weighted";  // the live preview (cheaper)
+  double margin_deg = 8;  // lines beyond a photo's predicted field of view before it is registered
+  bool operator==(const ProcessingConfig&) const = default;
+};
+
 struct RigConfig {
   ScannerConfig scanner;
   CameraConfig camera;
@@ -92,6 +101,7 @@ struct RigConfig {
   GpioConfig gpio;
   StorageConfig storage;
   ControlConfig control;
+  ProcessingConfig processing;
 };
 
 Result<RigConfig> parse_rig_config(const std::string& text, const std::string& name);

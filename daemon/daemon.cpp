@@ -422,6 +422,10 @@ class DaemonImpl final : public Daemon {
   json begin(uint32_t first_line) {
     const SessionInfo& info = session_->info();
     ProcessorOptions po;
+    po.final_blend = parse_blend_mode(cfg_.processing.blend).value_or(BlendMode::kMultiband);
+    po.preview_blend =
+        parse_blend_mode(cfg_.processing.preview_blend).value_or(BlendMode::kWeighted);
+    po.margin_deg = cfg_.processing.margin_deg;
     po.workers = cfg_.control.threads > 0
                      ? cfg_.control.threads
                      : std::max(1, int(std::thread::hardware_concurrency()) - 1);

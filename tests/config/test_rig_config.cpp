@@ -44,6 +44,8 @@ TEST(RigConfig, TheDaemonsSectionsRoundTripAndStayOutOfAStationsRig) {
   c.storage.fsync = "record";
   c.control.socket = "/tmp/scanrig.sock";
   c.control.threads = 2;
+  c.processing.blend = "weighted";
+  c.processing.margin_deg = 12.5;
   auto back = parse_rig_config(format_rig_config(c), "scanrig.toml");
   ASSERT_TRUE(back) << back.error().message << "\n" << format_rig_config(c);
   EXPECT_EQ(back->link, c.link);
@@ -51,6 +53,7 @@ TEST(RigConfig, TheDaemonsSectionsRoundTripAndStayOutOfAStationsRig) {
   EXPECT_EQ(back->gpio, c.gpio);
   EXPECT_EQ(back->storage, c.storage);
   EXPECT_EQ(back->control, c.control);
+  EXPECT_EQ(back->processing, c.processing);
 }
 
 TEST(RigConfig, TheShippedScanrigTomlLoads) {
@@ -59,6 +62,8 @@ TEST(RigConfig, TheShippedScanrigTomlLoads) {
   EXPECT_EQ(c->plan.pan_deg.size(), 12u);
   EXPECT_EQ(c->link.transport, "tcp");
   EXPECT_EQ(c->storage.fsync, "interval");
+  EXPECT_EQ(c->processing.blend, "multiband");
+  EXPECT_EQ(c->processing.margin_deg, 8);
 }
 
 TEST(RigConfig, EmptyFileMeansDefaults) {

@@ -389,7 +389,9 @@ TEST_F(Rig, BadConfigurationsAreRefusedNamingFileLineAndKey) {
   };
   refused("[storage]\n", "[storage]\nfsync = \"sometimes\"\n",
           "scanrig.toml:23: key 'storage.fsync'");
-  refused("[storage]\n", "[processing]\nblend = 3\n[storage]\n", "processing");
+  refused("[storage]\n", "[processing]\nblend = 3\n[storage]\n", "processing.blend");
+  refused("[storage]\n", "[processing]\nblend = \"fancy\"\n[storage]\n", "fancy");
+  refused("[storage]\n", "[processor]\n[storage]\n", "processor");
   refused("led_line", "led_scanning = \"blink fast\"\nled_line", "led_scanning");
   refused("trigger_line = \"CAM_TRIGGER\"", "trigger_line = \"\"", "trigger_line");
   refused("threads = 1", "threads = \"two\"", "threads");
