@@ -107,7 +107,9 @@ TEST(RemoteDevice, GpioLinesPulseAndWaitAcrossTheSocket) {
   ASSERT_GE(h.size(), 2u);
   EXPECT_TRUE(h[h.size() - 2].level);
   EXPECT_FALSE(h.back().level);
-  EXPECT_GE(h.back().when - h[h.size() - 2].when, 2000us);
+  // (The width is the pulse helper's, tested on the chip itself: across a
+  // socket each edge's time is when its message was served.)
+  EXPECT_GE(h.back().when, h[h.size() - 2].when);
 
   auto button = (*gpio)->input({"BUTTON", "test", false}, Edge::kRising);
   ASSERT_TRUE(button) << button.error().message;
