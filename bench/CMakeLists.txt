@@ -11,3 +11,6 @@ add_dependencies(texture_bench scanrig)
 
 add_executable(drivers_bench drivers_bench.cpp)
 target_link_libraries(drivers_bench PRIVATE scanrig_drivers scanrig_sim nlohmann_json::nlohmann_json scanrig_warnings)
+
+add_executable(rig_bench rig_bench.cpp)
+target_link_libraries(rig_bench PRIVATE scanrig_daemon scanrig_sim nlohmann_json::nlohmann_json scanrig_warnings)

@@ -82,12 +82,14 @@ struct CameraJob {
   int index = 0;
   double planned_deg = 0;
   bool retake = false;
+  uint64_t generation = 0;  // the session run it belongs to
 };
 
 struct CameraResult {
   int index = 0;
   bool ok = false;
   std::string why;
+  uint64_t generation = 0;
 };
 
 class DaemonImpl final : public Daemon {
@@ -431,6 +433,10 @@ class DaemonImpl final : public Daemon {
                      : std::max(1, int(std::thread::hardware_concurrency()) - 1);
     auto proc = std::make_shared<Processor>(session_->rig(), info.dir, po);
     proc->plan(session_->rig().plan.pan_deg);
+    {
+      std::lock_guard lock(camera_m_);
+      ++generation_;
+    }
     shots_.clear();
     for (double a : session_->rig().plan.pan_deg) {
       Shot shot;
@@ -541,7 +547,7 @@ class DaemonImpl final : public Daemon {
         processor_->photo_missed(int(i), s.why);
         continue;
       }
-      queue_camera({int(i), s.planned_deg, false});
+      queue_camera({int(i), s.planned_deg, false, generation_});
     }
   }
 
@@ -561,6 +567,7 @@ class DaemonImpl final : public Daemon {
       results.swap(camera_results_);
     }
     for (const CameraResult& r : results) {
+      if (r.generation != generation_ || r.index >= int(shots_.size())) continue;  // an old run's
       Shot& s = shots_[size_t(r.index)];
       s.done = r.ok;
       s.missed = !r.ok;
@@ -589,7 +596,7 @@ class DaemonImpl final : public Daemon {
       if (s.missed && !s.retaken) {
         s.retaken = true;
         spdlog::info("photo {:02d}: retaking at {:.2f} deg ({})", i, s.planned_deg, s.why);
-        queue_camera({int(i), s.planned_deg, true});
+        queue_camera({int(i), s.planned_deg, true, generation_});
         retaking = true;
       }
     }
@@ -641,9 +648,10 @@ class DaemonImpl final : public Daemon {
         camera_jobs_.pop_front();
       }
       CameraResult r = shoot(job);
+      r.generation = job.generation;
       std::lock_guard lock(camera_m_);
       camera_results_.push_back(r);
-      --camera_pending_;
+      camera_pending_ = std::max(0, camera_pending_ - 1);
       camera_cv_.notify_all();
     }
   }
@@ -779,6 +787,7 @@ class DaemonImpl final : public Daemon {
       camera_jobs_.clear();
       camera_pending_ = 0;
       camera_results_.clear();
+      ++generation_;  // a shot still in the camera's hands belongs to no run now
     }
     std::lock_guard lock(session_m_);
     if (session_) last_session_ = session_->info().id;
@@ -908,6 +917,7 @@ class DaemonImpl final : public Daemon {
   std::deque<CameraJob> camera_jobs_;
   std::deque<CameraResult> camera_results_;
   int camera_pending_ = 0;
+  uint64_t generation_ = 0;  // written under camera_m_ by the acquisition thread
   std::atomic<bool> camera_ok_{false};
 
   std::mutex cmd_m_;

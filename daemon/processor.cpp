@@ -166,9 +166,17 @@ void Processor::worker() {
   }
 }
 
-Scan Processor::snapshot() const {
+Scan Processor::snapshot(bool cropped) const {
   std::lock_guard lock(lines_m_);
-  return scan_from_lines(lines_, rig_.scanner.rows, rig_.scanner.columns);
+  // Cropped: the lines so far only, a narrower panorama rather than one
+  // with an empty rest. The registration's edge thresholds come from the
+  // whole reflectance image, and an empty part lowers them: more weak
+  // edges, a worse edge agreement, photos refused (rig_bench: 1 of 12
+  // registered uncropped; see the issue notes for cropped).
+  const int columns = cropped && !lines_.empty()
+                          ? std::min(rig_.scanner.columns, int(lines_.rbegin()->first) + 1)
+                          : rig_.scanner.columns;
+  return scan_from_lines(lines_, rig_.scanner.rows, columns);
 }
 
 void Processor::register_job(int index) {
@@ -181,7 +189,7 @@ void Processor::register_job(int index) {
     covered = covered_at_[index];
   }
   const std::string name = photo_name(index);
-  const Scan scan = snapshot();
+  const Scan lines_so_far = snapshot(true);
   auto photo = read_photo(p.path);
   std::optional<RegistrationReport> rep;
   std::string problem;
@@ -191,7 +199,7 @@ void Processor::register_job(int index) {
     RegisterInputs in;
     in.rig = rig_;
     in.pan_deg = p.pan_deg;
-    auto r = register_and_write(scan, *photo, in, dir_ + "/registration/" + name);
+    auto r = register_and_write(lines_so_far, *photo, in, dir_ + "/registration/" + name);
     if (r)
       rep = std::move(*r);
     else
@@ -203,6 +211,7 @@ void Processor::register_job(int index) {
     // Into the preview at once: this photo's layer on the grid so far, then
     // every layer blended.
     std::lock_guard blend(blend_m_);
+    const Scan scan = snapshot(false);  // the texture's grid is the whole frame's
     TextureOptions topt;
     topt.blend = o_.preview_blend;
     topt.threads = o_.texture_threads;
@@ -245,7 +254,7 @@ void Processor::final_job() {
     std::lock_guard lock(m_);
     photos = photos_;
   }
-  const Scan scan = snapshot();
+  const Scan scan = snapshot(false);
   TextureOptions topt;
   topt.blend = o_.final_blend;
   topt.threads = o_.texture_threads;

@@ -91,7 +91,7 @@ class Processor {
   bool covered_locked(const PhotoProgress& p) const;
   void register_job(int index);
   void final_job();
-  Scan snapshot() const;
+  Scan snapshot(bool cropped) const;
   void worker();
 
   RigConfig rig_;

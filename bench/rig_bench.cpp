@@ -1,0 +1,166 @@
+// The daemon on the simulated rig, as the field runs it: scanrigd and
+// scanrig-sim rig (in this process, on their own threads: the same code as
+// the two programs), a whole frame at the instrument's line rate with 12
+// photos. Measures what issue 6 sets targets for: how soon each photo is in
+// the preview after the lines cover it (target 1.5 s), and whether the
+// daemon keeps up with the line rate while registering (the lines it stores
+// per second against the instrument's). Prints a table and writes JSON.
+//
+// Usage: rig_bench [--line-rate HZ] [--photos K] [--seed N] [--json FILE]
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <thread>
+
+#include "daemon/control.hpp"
+#include "daemon/daemon.hpp"
+#include "simulators/rig.hpp"
+
+namespace {
+
+using nlohmann::json;
+using Clock = std::chrono::steady_clock;
+namespace fs = std::filesystem;
+
+int free_port() {
+  const int s = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  ::bind(s, reinterpret_cast<sockaddr*>(&a), sizeof a);
+  socklen_t n = sizeof a;
+  ::getsockname(s, reinterpret_cast<sockaddr*>(&a), &n);
+  ::close(s);
+  return ntohs(a.sin_port);
+}
+
+double pct(std::vector<double> v, double q) {
+  if (v.empty()) return -1;
+  std::sort(v.begin(), v.end());
+  return v[size_t(q * double(v.size() - 1) + 0.5)];
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  double rate = 20;
+  int photos = 12;
+  uint32_t seed = 1;
+  std::string json_path = "bench-rig.json";
+  for (int i = 1; i + 1 < argc; i += 2) {
+    if (!std::strcmp(argv[i], "--line-rate")) rate = std::atof(argv[i + 1]);
+    if (!std::strcmp(argv[i], "--photos")) photos = std::atoi(argv[i + 1]);
+    if (!std::strcmp(argv[i], "--seed")) seed = uint32_t(std::atoi(argv[i + 1]));
+    if (!std::strcmp(argv[i], "--json")) json_path = argv[i + 1];
+  }
+  const fs::path dir = fs::temp_directory_path() / ("rig-bench-" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const std::string config = (dir / "scanrig.toml").string();
+  std::ofstream(config) << "[mount]\noffset_m = [0.04, 0.0, 0.26]\n"
+                        << "[link]\naddress = \"127.0.0.1:" << free_port() << "\"\n"
+                        << "[camera_device]\ndevice = \"sim:" << dir.string()
+                        << "/dev.sock\"\ntrigger = \"gpio\"\n"
+                        << "[gpio]\nchip = \"sim:" << dir.string()
+                        << "/dev.sock\"\ntrigger_line = \"CAM_TRIGGER\"\n"
+                        << "[storage]\npath = \"" << dir.string() << "/sessions\"\n"
+                        << "[control]\nsocket = \"" << dir.string()
+                        << "/ctl.sock\"\ngroup = \"\"\n";
+
+  std::atomic<bool> stop{false};
+  scanrig::sim::RigSimOptions ro;
+  ro.config = config;
+  ro.seed = seed;
+  ro.line_rate_hz = rate;
+  ro.threads = 1;  // the camera renders on one core, as a camera's own electronics would
+  std::thread rig([&] { scanrig::sim::run_rig(ro, stop); });
+  while (!fs::exists(dir / "dev.sock")) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  scanrig::DaemonOptions dopt;
+  dopt.config_path = config;
+  auto daemon = scanrig::Daemon::create(dopt);
+  if (!daemon) {
+    std::fprintf(stderr, "rig_bench: %s\n", daemon.error().message.c_str());
+    stop = true;
+    rig.join();
+    return 2;
+  }
+  std::thread d([&] { (*daemon)->run(stop); });
+  const std::string sock = (dir / "ctl.sock").string();
+  auto ask = [&](const json& r) {
+    auto a = scanrig::control_request(sock, r, std::chrono::seconds(20));
+    return a ? *a : json{{"ok", false}};
+  };
+  const auto t0 = Clock::now();
+  const json started = ask({{"cmd", "start"}, {"plan", {{"photos", photos}}}});
+  if (!started.value("ok", false)) {
+    std::fprintf(stderr, "rig_bench: start: %s\n", started.dump().c_str());
+    stop = true;
+    d.join();
+    rig.join();
+    return 2;
+  }
+  double scan_end_s = -1;
+  int last_lines = 0;
+  json s;
+  for (;;) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    s = ask({{"cmd", "status"}});
+    const int lines = s.value("lines", 0);
+    if (scan_end_s < 0 && s.value("state", "") != "scanning" && lines == s.value("lines_total", -1))
+      scan_end_s = std::chrono::duration<double>(Clock::now() - t0).count();
+    last_lines = lines;
+    if (s.value("state", "") == "idle" && s.contains("result")) break;
+    if (s.value("state", "") == "error") break;
+  }
+  const double total_s = std::chrono::duration<double>(Clock::now() - t0).count();
+  stop = true;
+  d.join();
+  rig.join();
+
+  std::vector<double> latency, reg;
+  int registered = 0;
+  std::printf("photo  pan deg  state       edge px  inliers  register s  preview latency s\n");
+  for (const json& p : s["photos"]) {
+    const bool r = p.value("state", "") == "registered";
+    registered += r;
+    if (p.contains("register_s")) reg.push_back(p["register_s"]);
+    if (p.contains("preview_latency_s")) latency.push_back(p["preview_latency_s"]);
+    std::printf("%5d  %7.2f  %-10s  %7.2f  %7d  %10.2f  %17s\n", p.value("index", 0),
+                p.value("pan_deg", 0.0), p.value("state", "?").c_str(),
+                p.value("median_edge_px", -1.0), p.value("inliers", 0), p.value("register_s", 0.0),
+                p.contains("preview_latency_s")
+                    ? std::to_string(p["preview_latency_s"].get<double>()).substr(0, 5).c_str()
+                    : "-");
+  }
+  const int columns = s.value("lines_total", 0);
+  const double scan_s = scan_end_s > 0 ? scan_end_s : total_s;
+  std::printf("\nlines %d of %d in %.1f s: %.2f lines/s stored (instrument %.1f lines/s)\n",
+              last_lines, columns, scan_s, last_lines / scan_s, rate);
+  std::printf(
+      "registered %d of %zu; register s median %.2f; preview latency s median %.2f, max "
+      "%.2f (target 1.5); result %.1f s after the scan ended\n",
+      registered, s["photos"].size(), pct(reg, 0.5), pct(latency, 0.5),
+      latency.empty() ? -1 : *std::max_element(latency.begin(), latency.end()), total_s - scan_s);
+  std::ofstream(json_path) << json{{"line_rate_hz", rate},
+                                   {"lines", last_lines},
+                                   {"scan_s", scan_s},
+                                   {"stored_lines_per_s", last_lines / scan_s},
+                                   {"total_s", total_s},
+                                   {"registered", registered},
+                                   {"register_s_median", pct(reg, 0.5)},
+                                   {"preview_latency_s_median", pct(latency, 0.5)},
+                                   {"preview_latency_s", latency},
+                                   {"status", s}}
+                                  .dump(1)
+                           << "\n";
+  fs::remove_all(dir);
+  return 0;
+}
