@@ -647,7 +647,12 @@ class DaemonImpl final : public Daemon {
         job = camera_jobs_.front();
         camera_jobs_.pop_front();
       }
-      CameraResult r = shoot(job);
+      CameraResult r;
+      try {
+        r = shoot(job);
+      } catch (const std::exception& e) {  // the shot fails, not the daemon
+        r = {job.index, false, std::string("camera: ") + e.what()};
+      }
       r.generation = job.generation;
       std::lock_guard lock(camera_m_);
       camera_results_.push_back(r);

@@ -180,6 +180,29 @@ Scan Processor::snapshot(bool cropped) const {
 }
 
 void Processor::register_job(int index) {
+  // A worker must not take the daemon down: whatever the engine throws
+  // (OpenCV on a photo it cannot handle) fails this photo only.
+  try {
+    register_photo_now(index);
+  } catch (const std::exception& e) {
+    std::lock_guard lock(m_);
+    photos_[size_t(index)].state = PhotoState::kFailed;
+    photos_[size_t(index)].note = std::string("registration stopped: ") + e.what();
+  }
+}
+
+void Processor::final_job() {
+  try {
+    write_final_now();
+  } catch (const std::exception& e) {
+    FinalOutputs out;
+    out.error = std::string("the texture stopped: ") + e.what();
+    std::lock_guard lock(m_);
+    final_ = out;
+  }
+}
+
+void Processor::register_photo_now(int index) {
   const auto t0 = Clock::now();
   PhotoProgress p;
   Clock::time_point covered;
@@ -245,7 +268,7 @@ void Processor::register_job(int index) {
   }
 }
 
-void Processor::final_job() {
+void Processor::write_final_now() {
   const auto t0 = Clock::now();
   FinalOutputs out;
   out.dir = dir_ + "/result";

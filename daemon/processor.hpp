@@ -89,8 +89,10 @@ class Processor {
   using Clock = std::chrono::steady_clock;
   void dispatch_locked();
   bool covered_locked(const PhotoProgress& p) const;
-  void register_job(int index);
+  void register_job(int index);  // these two catch what the others throw
   void final_job();
+  void register_photo_now(int index);
+  void write_final_now();
   Scan snapshot(bool cropped) const;
   void worker();
 
