@@ -138,7 +138,7 @@ class Rig : public ::testing::Test {
     f << "[mount]\noffset_m = [0.04, 0.0, 0.26]\n"
       << "[link]\ntransport = \"tcp\"\naddress = \"127.0.0.1:" << port_ << "\"\n"
       << "[camera_device]\ndevice = \"sim:" << dir_ << "/devices.sock\"\ntrigger = \"gpio\"\n"
-      << "timeout_ms = 1500\n"
+      << "timeout_ms = 10000\n"  // the simulator renders each frame: slow under ASan
       << "[gpio]\nchip = \"sim:" << dir_ << "/devices.sock\"\ntrigger_line = \"CAM_TRIGGER\"\n"
       << "led_line = \"STATUS_LED\"\n"
       << "[storage]\npath = \"" << dir_ << "/sessions\"\n"
@@ -281,6 +281,7 @@ TEST_F(Rig, WholeScanTakesEveryPhotoAtItsAngleRegistersAndWritesTheModel) {
     const int i = p["index"];
     char name[16];
     std::snprintf(name, sizeof name, "/photos/%02d.json", i);
+    ASSERT_TRUE(fs::exists(session + name)) << "photo " << i << " was not taken";
     const json meta = json::parse(slurp(session + name));
     const uint32_t seq = meta["sequence"];
     ASSERT_TRUE(pans.count(seq)) << "photo " << i << ": no frame " << seq << " in the truth";
@@ -361,6 +362,7 @@ TEST_F(Rig, KillNineMidScanThenResumeKeepsEveryIntactLineAndCompletes) {
 }
 
 TEST_F(Rig, ACameraThatStopsAnsweringIsRetriedThenReportedAndTheScanStillEnds) {
+  write_config("", "timeout_ms = 10000", "timeout_ms = 4000");
   start_rig({"--camera-quiet-after", "1"});
   start_daemon();
   const json s = run_scan(3);
