@@ -105,5 +105,39 @@ TEST(Session, LineRecordsRefuseWhatTheyCannotHold) {
   EXPECT_FALSE(decode_scan_line(std::span<const uint8_t>(bytes.data(), 3)));
 }
 
+TEST(Session, LinesThatHaveNotComeGetAnglesInStepWithTheOthers) {
+  // A frame through +-180 degrees, 10 lines 1 degree apart, lines 0-1, 4
+  // and 6 there: between them interpolated, beyond them extrapolated, and
+  // the sweep unwrapped.
+  const double d = M_PI / 180;
+  std::vector<double> az(10, NAN);
+  az[0] = 178 * d;
+  az[1] = 177 * d;
+  az[4] = 174 * d;
+  az[6] = 172 * d;
+  fill_line_angles(az);
+  for (int c = 0; c < 10; ++c) EXPECT_NEAR(az[size_t(c)], (178 - c) * d, 1e-9) << c;
+  // The instrument's angles wrap; the sweep's do not.
+  ScannerConfig sc;
+  sc.azimuth_start_deg = 100;
+  sc.azimuth_span_deg = 200;
+  EXPECT_NEAR(frame_angle_in_sweep(sc, -150), 210, 1e-9);
+  EXPECT_NEAR(frame_angle_in_sweep(sc, 120), 120, 1e-9);
+  EXPECT_NEAR(frame_angle_in_sweep(sc, 100 - 360), 100, 1e-9);
+  // A partial frame: the lines so far, the rest without returns.
+  const Scan src = testing::test_scan(8, 30);
+  std::map<uint32_t, ScanLine> lines;
+  for (int c = 0; c < 12; ++c) lines[uint32_t(c)] = line_of(src, c);
+  const Scan part = scan_from_lines(lines, src.rows, src.cols);
+  EXPECT_EQ(part.valid_count(), [&] {
+    int n = 0;
+    for (int c = 0; c < 12; ++c)
+      for (int r = 0; r < src.rows; ++r) n += src.valid(r, c);
+    return n;
+  }());
+  const double step = part.azimuth_rad(0, 11) - part.azimuth_rad(0, 10);
+  EXPECT_NEAR(part.azimuth_rad(0, 29) - part.azimuth_rad(0, 11), 18 * step, 1e-4);
+}
+
 }  // namespace
 }  // namespace scanrig
