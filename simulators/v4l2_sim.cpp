@@ -378,6 +378,8 @@ int V4l2SimDevice::poll(pollfd* fds, nfds_t n, int timeout_ms) {
     if (now >= deadline) return 0;
     auto wake = deadline;
     if (!trigger_mode_ && !quiet_ && !queue_.empty()) wake = std::min(wake, next_frame_);
+    // A trigger's notify is not under m_ and may come just before the wait.
+    if (trigger_mode_) wake = std::min(wake, now + std::chrono::milliseconds(20));
     cv_.wait_until(lock, wake);
   }
 }
@@ -388,9 +390,12 @@ void V4l2SimDevice::make_frames_locked() {
   const auto period =
       std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(1.0 / o_.fps));
   if (trigger_mode_) {
-    while (!triggers_.empty()) {
-      const auto [when, pan] = triggers_.front();
-      triggers_.erase(triggers_.begin());
+    std::vector<std::pair<Clock::time_point, double>> edges;
+    {
+      std::lock_guard t(trig_m_);
+      edges.swap(triggers_);
+    }
+    for (const auto& [when, pan] : edges) {
       ++sequence_;
       if (queue_.empty()) continue;  // no buffer: the frame is lost, as on a device
       const int i = queue_.front();
@@ -410,7 +415,12 @@ void V4l2SimDevice::make_frames_locked() {
     ++sequence_;
     const int i = queue_.front();
     queue_.erase(queue_.begin());
-    render_into_locked(buffers_[size_t(i)], when, pan_now_ ? pan_now_() : pan_deg_);
+    double pan = pan_deg_;
+    {
+      std::lock_guard t(trig_m_);
+      if (pan_now_) pan = pan_now_();
+    }
+    render_into_locked(buffers_[size_t(i)], when, pan);
     done_.push_back(i);
   }
   next_frame_ += due * period;
@@ -457,7 +467,7 @@ void V4l2SimDevice::set_pan_deg(double pan_deg) {
 }
 
 void V4l2SimDevice::set_pan_source(std::function<double()> pan_now) {
-  std::lock_guard lock(m_);
+  std::lock_guard t(trig_m_);
   pan_now_ = std::move(pan_now);
 }
 
@@ -469,15 +479,16 @@ void V4l2SimDevice::on_frame(std::function<void(uint32_t, double)> hook) {
 void V4l2SimDevice::set_trigger_mode(bool on) {
   std::lock_guard lock(m_);
   trigger_mode_ = on;
+  std::lock_guard t(trig_m_);
   triggers_.clear();
   next_frame_ = Clock::now();
 }
 
 void V4l2SimDevice::trigger() {
   {
-    std::lock_guard lock(m_);
+    std::lock_guard t(trig_m_);
     if (trigger_mode_ && streaming_)
-      triggers_.emplace_back(Clock::now(), pan_now_ ? pan_now_() : pan_deg_);
+      triggers_.emplace_back(Clock::now(), pan_now_ ? pan_now_() : pan_deg_.load());
   }
   cv_.notify_all();
 }

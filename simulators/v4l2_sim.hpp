@@ -6,6 +6,7 @@
 // pan angle, free-running at its frame rate or one per external trigger.
 #pragma once
 
+#include <atomic>
 #include <chrono>
 #include <condition_variable>
 #include <cstdint>
@@ -101,7 +102,10 @@ class V4l2SimDevice final : public V4l2Syscalls {
   std::map<int, Fd> fds_;
   int next_fd_ = 1000;
   int owner_ = -1;  // the fd that owns the buffers
-  bool plugged_ = true, quiet_ = false, trigger_mode_ = false, streaming_ = false;
+  bool plugged_ = true, quiet_ = false;
+  // Read by trigger() without m_: a trigger edge never waits for a frame
+  // being rendered (under m_), as a real camera's input does not.
+  std::atomic<bool> trigger_mode_{false}, streaming_{false};
   bool eio_next_ = false;
   int error_every_ = 0, truncate_every_ = 0;
   uint32_t pixelformat_;
@@ -109,12 +113,13 @@ class V4l2SimDevice final : public V4l2Syscalls {
   std::vector<Buffer> buffers_;
   std::vector<int> queue_;  // queued buffer indices, in order
   std::vector<int> done_;   // filled, waiting for DQBUF, in order
+  std::mutex trig_m_;       // after m_ when both are held
   std::vector<std::pair<std::chrono::steady_clock::time_point, double>> triggers_;  // with the pan
-  std::function<double()> pan_now_;
+  std::function<double()> pan_now_;                                                 // under trig_m_
   std::function<void(uint32_t, double)> on_frame_;
   std::chrono::steady_clock::time_point next_frame_{};
   uint32_t sequence_ = 0;
-  double pan_deg_ = 0;
+  std::atomic<double> pan_deg_{0};
   std::map<long, cv::Mat> rendered_;  // by pan angle in millidegrees
   int exposure_auto_ = 3, exposure_ = 100, gain_ = 32;
 };

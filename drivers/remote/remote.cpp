@@ -21,9 +21,11 @@ using remote::Writer;
 
 namespace {
 
-// A reply takes at most this long beyond the call's own wait: the server
-// may render a frame inside a poll or a dequeue.
-constexpr int kReplyMarginMs = 10000;
+// A reply takes at most this long beyond the call's own wait: the
+// simulated camera renders a frame inside a poll or a dequeue, which takes
+// seconds, and tens of them under the sanitizers. Only the camera's thread
+// waits this long for a server that hangs.
+constexpr int kReplyMarginMs = 60000;
 
 // One connection, one call at a time. A failed call closes it.
 class Link {
