@@ -11,6 +11,7 @@
 #include <mutex>
 #include <optional>
 #include <thread>
+#include <utility>
 
 #include "config/rig_config.hpp"
 #include "daemon/control.hpp"
@@ -148,7 +149,6 @@ class DaemonImpl final : public Daemon {
     std::thread camera([&] { camera_loop(); });
     notifier_.ready(status_line());
     spdlog::info("scanrigd ready: {}", status_line());
-    int lines_seen = 0;
     while (!stop) {
       notifier_.keep_alive();
       take_commands();
@@ -161,7 +161,8 @@ class DaemonImpl final : public Daemon {
         }
         case State::kScanning:
           step_scanning();
-          if (o_.debug_stall_after_lines >= 0 && ++lines_seen > o_.debug_stall_after_lines) {
+          if (o_.debug_stall_after_lines >= 0 &&
+              lines_this_run_ >= uint64_t(o_.debug_stall_after_lines)) {
             spdlog::warn("debug: the acquisition loop stalls now (--debug-stall-after-lines)");
             while (!stop) std::this_thread::sleep_for(50ms);
           }
@@ -451,11 +452,16 @@ class DaemonImpl final : public Daemon {
       std::snprintf(name, sizeof name, "%02d", p.index);
       proc->photo_taken(p.index, p.pan_deg, info.dir + "/photos/" + name + ".png");
     }
+    std::shared_ptr<Processor> old;  // let go of outside the lock: it waits for its workers
     {
       std::lock_guard lock(state_m_);
-      processor_ = proc;
+      old = std::exchange(processor_, proc);
     }
-    angles_.clear();
+    old.reset();
+    {
+      std::lock_guard lock(angles_m_);
+      angles_.clear();
+    }
     lines_this_run_ = 0;
     scan_started_ = Clock::now();
     if (!camera_ok_) open_camera();
