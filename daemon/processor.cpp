@@ -107,6 +107,7 @@ void Processor::photo_taken(int index, double pan_deg, const std::string& path) 
   p.pan_deg = pan_deg;
   p.path = path;
   p.note.clear();
+  ++p.attempt;
   covered_at_.erase(index);
   dispatch_locked();
 }
@@ -133,7 +134,7 @@ void Processor::dispatch_locked() {
     if (p.state != PhotoState::kTaken || !covered_locked(p)) continue;
     p.state = PhotoState::kRegistering;
     covered_at_[p.index] = Clock::now();
-    jobs_.push_back([this, i = p.index] { register_job(i); });
+    jobs_.push_back([this, i = p.index, a = p.attempt] { register_job(i, a); });
   }
   cv_.notify_all();
 }
@@ -179,13 +180,14 @@ Scan Processor::snapshot(bool cropped) const {
   return scan_from_lines(lines_, rig_.scanner.rows, columns);
 }
 
-void Processor::register_job(int index) {
+void Processor::register_job(int index, int attempt) {
   // A worker must not take the daemon down: whatever the engine throws
   // (OpenCV on a photo it cannot handle) fails this photo only.
   try {
-    register_photo_now(index);
+    register_photo_now(index, attempt);
   } catch (const std::exception& e) {
     std::lock_guard lock(m_);
+    if (photos_[size_t(index)].attempt != attempt) return;
     photos_[size_t(index)].state = PhotoState::kFailed;
     photos_[size_t(index)].note = std::string("registration stopped: ") + e.what();
   }
@@ -202,7 +204,7 @@ void Processor::final_job() {
   }
 }
 
-void Processor::register_photo_now(int index) {
+void Processor::register_photo_now(int index, int attempt) {
   const auto t0 = Clock::now();
   PhotoProgress p;
   Clock::time_point covered;
@@ -240,6 +242,10 @@ void Processor::register_photo_now(int index) {
     topt.threads = o_.texture_threads;
     TextureBuilder builder(scan, topt);
     if (auto a = builder.add_photo(name, photo->bgr, rep->exported->camera); a) {
+      // A retaken photo replaces its earlier layer.
+      const auto same = [&](const auto& x) { return x.name == name; };
+      std::erase_if(layers_, same);
+      std::erase_if(reports_, same);
       layers_.push_back(builder.layers().back());
       reports_.push_back(builder.reports().back());
       const TextureResult preview = compose_texture(builder.grid(), layers_, reports_, topt);
@@ -251,7 +257,7 @@ void Processor::register_photo_now(int index) {
   }
   std::lock_guard lock(m_);
   PhotoProgress& q = photos_[size_t(index)];
-  if (q.state != PhotoState::kRegistering) return;  // retaken meanwhile: that one counts
+  if (q.attempt != attempt) return;  // retaken meanwhile: that photo's job counts
   q.register_s = register_s;
   if (rep) {
     q.inliers = rep->inliers;

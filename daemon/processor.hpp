@@ -42,6 +42,7 @@ struct PhotoProgress {
   double register_s = 0;
   double preview_latency_s = -1;  // from the scan covering the photo to the preview holding it
   std::optional<OpenCvCamera> camera;
+  int attempt = 0;  // photos taken for this index (a retake replaces the photo)
 };
 
 struct ProcessorOptions {
@@ -89,9 +90,9 @@ class Processor {
   using Clock = std::chrono::steady_clock;
   void dispatch_locked();
   bool covered_locked(const PhotoProgress& p) const;
-  void register_job(int index);  // these two catch what the others throw
+  void register_job(int index, int attempt);  // these two catch what the others throw
   void final_job();
-  void register_photo_now(int index);
+  void register_photo_now(int index, int attempt);
   void write_final_now();
   Scan snapshot(bool cropped) const;
   void worker();
