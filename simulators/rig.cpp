@@ -129,8 +129,7 @@ int run_rig(const RigSimOptions& o, const std::atomic<bool>& stop) {
 
   V4l2SimOptions vo;
   vo.path = cfg.camera_device.device;
-  vo.sizes = {{cfg.camera.width, cfg.camera.height},
-              {cfg.camera.width / 2 * 2 / 2, cfg.camera.height / 2 * 2 / 2}};
+  vo.sizes = {{cfg.camera.width, cfg.camera.height}, {cfg.camera.width / 2, cfg.camera.height / 2}};
   vo.seed = o.seed;
   V4l2SimDevice camera(render, vo);
   camera.set_trigger_mode(gpio_trigger);
