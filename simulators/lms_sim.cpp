@@ -1,6 +1,8 @@
 #include "simulators/lms_sim.hpp"
 
+#include <arpa/inet.h>
 #include <fcntl.h>
+#include <netinet/in.h>
 #include <poll.h>
 #include <sys/socket.h>
 #include <termios.h>
@@ -61,6 +63,32 @@ bool send_all(int fd, bool socket, const uint8_t* p, size_t n, double bytes_per_
 int32_t to_ugon4(double rad) { return static_cast<int32_t>(std::lround(rad * 200.0 / M_PI * 1e4)); }
 
 }  // namespace
+
+Result<UniqueFd> listen_tcp(const std::string& address, uint16_t* port) {
+  auto addr = parse_tcp_address(address);
+  if (!addr && address.size() > 2 && address.substr(address.size() - 2) == ":0") {
+    addr = TcpOptions{};  // a client's address needs a port; a listener may take any
+    addr->host = address.substr(0, address.size() - 2);
+    addr->port = 0;
+  }
+  if (!addr) return std::unexpected(addr.error());
+  UniqueFd fd(::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0));
+  const int one = 1;
+  ::setsockopt(fd.get(), SOL_SOCKET, SO_REUSEADDR, &one, sizeof one);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_port = htons(addr->port);
+  if (::inet_pton(AF_INET, addr->host.c_str(), &a.sin_addr) != 1)
+    return fail(ErrorCode::kInvalidInput,
+                address + ": '" + addr->host + "' is not an IPv4 address");
+  if (::bind(fd.get(), reinterpret_cast<sockaddr*>(&a), sizeof a) != 0 ||
+      ::listen(fd.get(), 4) != 0)
+    return fail(ErrorCode::kIo, "cannot listen on " + address + ": " + std::strerror(errno));
+  socklen_t len = sizeof a;
+  ::getsockname(fd.get(), reinterpret_cast<sockaddr*>(&a), &len);
+  if (port) *port = ntohs(a.sin_port);
+  return fd;
+}
 
 LmsSimulator::LmsSimulator(const Scan& scan, const LmsSimOptions& options)
     : scan_(scan), o_(options) {}

@@ -13,6 +13,7 @@
 
 #include "core/error.hpp"
 #include "core/scan.hpp"
+#include "drivers/transport.hpp"
 
 namespace scanrig::sim {
 
@@ -53,6 +54,10 @@ class PtyLine {
   int master_ = -1;
   std::string link_, slave_;
 };
+
+// The instrument's end of a TCP link: a socket listening on "HOST:PORT"
+// (port 0: any free one); `port`, if given, gets the port it listens on.
+Result<UniqueFd> listen_tcp(const std::string& address, uint16_t* port = nullptr);
 
 class LmsSimulator {
  public:

@@ -1,12 +1,8 @@
 // scanrig-sim: simulators. `station` writes a dataset with ground truth.
-#include <arpa/inet.h>
-#include <netinet/in.h>
-#include <sys/socket.h>
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
 #include <atomic>
-#include <cerrno>
 #include <chrono>
 #include <csignal>
 #include <cstdio>
@@ -167,37 +163,18 @@ int main(int argc, char** argv) {
       return 0;
     }
     lopt.baud = 0;  // TCP carries what it carries
-    auto addr = parse_tcp_address(tcp);
-    if (!addr && tcp.size() > 2 && tcp.substr(tcp.size() - 2) == ":0") {
-      addr = TcpOptions{};
-      addr->host = tcp.substr(0, tcp.size() - 2);
-      addr->port = 0;
-    }
-    if (!addr) {
-      std::fprintf(stderr, "scanrig-sim scanner: --tcp %s\n", addr.error().message.c_str());
+    uint16_t port = 0;
+    auto fd = sim::listen_tcp(tcp, &port);
+    if (!fd) {
+      std::fprintf(stderr, "scanrig-sim scanner: --tcp %s\n", fd.error().message.c_str());
       return 2;
     }
-    UniqueFd fd(::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0));
-    const int one = 1;
-    ::setsockopt(fd.get(), SOL_SOCKET, SO_REUSEADDR, &one, sizeof one);
-    sockaddr_in a{};
-    a.sin_family = AF_INET;
-    a.sin_port = htons(addr->port);
-    if (::inet_pton(AF_INET, addr->host.c_str(), &a.sin_addr) != 1 ||
-        ::bind(fd.get(), reinterpret_cast<sockaddr*>(&a), sizeof a) != 0 ||
-        ::listen(fd.get(), 4) != 0) {
-      std::fprintf(stderr, "scanrig-sim scanner: cannot listen on %s: %s\n", tcp.c_str(),
-                   std::strerror(errno));
-      return 2;
-    }
-    socklen_t len = sizeof a;
-    ::getsockname(fd.get(), reinterpret_cast<sockaddr*>(&a), &len);
     sim::LmsSimulator simulator(scan, lopt);
     g_running = &simulator;
     std::printf("LMS-Z210 simulator: %d lines x %d points on tcp %s:%u\n", scan.cols, scan.rows,
-                addr->host.c_str(), ntohs(a.sin_port));
+                tcp.substr(0, tcp.rfind(':')).c_str(), port);
     std::fflush(stdout);
-    simulator.serve(fd.get());
+    simulator.serve(fd->get());
     std::printf("stopped after %d lines sent\n", simulator.lines_sent());
     return 0;
   }

@@ -1,10 +1,5 @@
 #include "simulators/rig.hpp"
 
-#include <arpa/inet.h>
-#include <netinet/in.h>
-#include <sys/socket.h>
-
-#include <cerrno>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -34,22 +29,6 @@ namespace {
 int refuse(const std::string& what) {
   std::fprintf(stderr, "scanrig-sim rig: %s\n", what.c_str());
   return 2;
-}
-
-Result<UniqueFd> listen_tcp(const std::string& address) {
-  auto addr = parse_tcp_address(address);
-  if (!addr) return std::unexpected(addr.error());
-  UniqueFd fd(::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0));
-  const int one = 1;
-  ::setsockopt(fd.get(), SOL_SOCKET, SO_REUSEADDR, &one, sizeof one);
-  sockaddr_in a{};
-  a.sin_family = AF_INET;
-  a.sin_port = htons(addr->port);
-  if (::inet_pton(AF_INET, addr->host.c_str(), &a.sin_addr) != 1 ||
-      ::bind(fd.get(), reinterpret_cast<sockaddr*>(&a), sizeof a) != 0 ||
-      ::listen(fd.get(), 4) != 0)
-    return fail(ErrorCode::kIo, "cannot listen on " + address + ": " + std::strerror(errno));
-  return fd;
 }
 
 }  // namespace
