@@ -448,9 +448,7 @@ class DaemonImpl final : public Daemon {
     for (const SessionPhoto& p : info.photos) {
       if (p.index < 0 || p.index >= int(shots_.size())) continue;
       shots_[size_t(p.index)].fired = shots_[size_t(p.index)].done = true;
-      char name[16];
-      std::snprintf(name, sizeof name, "%02d", p.index);
-      proc->photo_taken(p.index, p.pan_deg, info.dir + "/photos/" + name + ".png");
+      proc->photo_taken(p.index, p.pan_deg, session_photo_path(info.dir, p.index));
     }
     std::shared_ptr<Processor> old;  // let go of outside the lock: it waits for its workers
     {
@@ -732,8 +730,6 @@ class DaemonImpl final : public Daemon {
       if (session_)
         if (auto w = session_->record_photo(p); !w) spdlog::warn("{}", w.error().message);
     }
-    char name[16];
-    std::snprintf(name, sizeof name, "%02d", job.index);
     std::shared_ptr<Processor> proc;
     {
       std::lock_guard lock(state_m_);
@@ -748,7 +744,7 @@ class DaemonImpl final : public Daemon {
       spdlog::warn("photo {:02d}: {}", job.index, out.why);
       return out;
     }
-    if (proc) proc->photo_taken(job.index, p.pan_deg, dir + "/photos/" + name + ".png");
+    if (proc) proc->photo_taken(job.index, p.pan_deg, session_photo_path(dir, job.index));
     spdlog::info("photo {:02d}: taken at {:.3f} deg (planned {:.3f}), frame {}", job.index,
                  p.pan_deg, job.planned_deg, p.sequence);
     out.ok = true;

@@ -245,11 +245,16 @@ Result<void> Session::append_line(const ScanLine& line) {
   return {};
 }
 
+std::string session_photo_path(const std::string& dir, int index) {
+  char name[32];
+  std::snprintf(name, sizeof name, "/photos/%02d.png", index);
+  return dir + name;
+}
+
 Result<void> Session::write_photo(const std::string& dir, const SessionPhoto& p,
                                   const cv::Mat& bgr) {
-  char name[32];
-  std::snprintf(name, sizeof name, "%02d", p.index);
-  const std::string base = dir + "/photos/" + name;
+  const std::string png_path = session_photo_path(dir, p.index);
+  const std::string base = png_path.substr(0, png_path.size() - 4);  // without .png
   std::vector<uint8_t> png;
   if (bgr.empty() || !cv::imencode(".png", bgr, png))
     return fail(ErrorCode::kInvalidInput, base + ".png: cannot encode the photo");

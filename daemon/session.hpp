@@ -42,6 +42,9 @@ struct SessionInfo {
   std::vector<SessionPhoto> photos;
 };
 
+// Where a session keeps photo `index`: DIR/photos/NN.png (NN.json beside it).
+std::string session_photo_path(const std::string& dir, int index);
+
 // A line as a record payload, and back (errors name what is wrong).
 std::vector<uint8_t> encode_scan_line(const ScanLine& line);
 Result<ScanLine> decode_scan_line(std::span<const uint8_t> payload);
