@@ -242,43 +242,31 @@ class RemoteGpio final : public Gpio {
  public:
   explicit RemoteGpio(std::string path) : path_(std::move(path)) {}
   Result<std::unique_ptr<OutputLine>> output(const LineRequest& q, bool initial) override {
-    auto link = open_line(q);
+    auto link = request(Op::kGpioOutput, q, uint8_t(initial));
     if (!link) return std::unexpected(link.error());
-    const std::string name = describe() + " line " + q.line;
-    auto r = checked((*link)->call(Writer()
-                                       .put(Op::kGpioOutput)
-                                       .str(q.line)
-                                       .str(q.consumer)
-                                       .put(uint8_t(q.active_low))
-                                       .put(uint8_t(initial)),
-                                   0),
-                     name);
-    if (!r) return std::unexpected(r.error());
-    return std::make_unique<RemoteOutput>(std::move(*link), name);
+    return std::make_unique<RemoteOutput>(std::move(*link), line_name(q));
   }
   Result<std::unique_ptr<InputLine>> input(const LineRequest& q, Edge edge) override {
-    auto link = open_line(q);
+    auto link = request(Op::kGpioInput, q, uint8_t(edge));
     if (!link) return std::unexpected(link.error());
-    const std::string name = describe() + " line " + q.line;
-    auto r = checked((*link)->call(Writer()
-                                       .put(Op::kGpioInput)
-                                       .str(q.line)
-                                       .str(q.consumer)
-                                       .put(uint8_t(q.active_low))
-                                       .put(uint8_t(edge)),
-                                   0),
-                     name);
-    if (!r) return std::unexpected(r.error());
-    return std::make_unique<RemoteInput>(std::move(*link), name);
+    return std::make_unique<RemoteInput>(std::move(*link), line_name(q));
   }
   std::string describe() const override { return "gpio sim:" + path_; }
 
  private:
-  Result<std::unique_ptr<Link>> open_line(const LineRequest& q) {
+  std::string line_name(const LineRequest& q) const { return describe() + " line " + q.line; }
+  // A connection of its own holding line `q`, asked for with `op` (the
+  // initial level of an output, the edges of an input in `extra`).
+  Result<std::unique_ptr<Link>> request(Op op, const LineRequest& q, uint8_t extra) {
     auto link = std::make_unique<Link>(path_);
     if (!link->connect())
-      return fail(ErrorCode::kIo, describe() + " line " + q.line +
-                                      ": cannot reach the device server: " + std::strerror(errno));
+      return fail(ErrorCode::kIo,
+                  line_name(q) + ": cannot reach the device server: " + std::strerror(errno));
+    auto r = checked(
+        link->call(
+            Writer().put(op).str(q.line).str(q.consumer).put(uint8_t(q.active_low)).put(extra), 0),
+        line_name(q));
+    if (!r) return std::unexpected(r.error());
     return link;
   }
   std::string path_;
