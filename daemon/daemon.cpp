@@ -943,10 +943,6 @@ class DaemonImpl final : public Daemon {
 Result<std::unique_ptr<Daemon>> Daemon::create(const DaemonOptions& o) {
   auto cfg = load_rig_config(o.config_path);
   if (!cfg) return std::unexpected(cfg.error());
-  if (cfg->camera_device.trigger == "gpio" && cfg->gpio.trigger_line.empty())
-    return fail(ErrorCode::kConfig, o.config_path +
-                                        ": [camera_device] trigger = \"gpio\" needs [gpio] "
-                                        "trigger_line");
   auto d = std::make_unique<DaemonImpl>(o, *cfg);
   if (auto r = d->init(); !r) return std::unexpected(r.error());
   return std::unique_ptr<Daemon>(std::move(d));
