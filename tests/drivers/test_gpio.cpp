@@ -110,13 +110,27 @@ TEST(GpioSim, StatusLedPlaysPatternsAndEndsOff) {
   ASSERT_TRUE(line);
   {
     StatusLed led(std::move(*line));
+    const auto t0 = std::chrono::steady_clock::now();
     led.show(*parse_led_pattern("blink 20"));
-    std::this_thread::sleep_for(210ms);
-    const auto h = chip.history("LED");
-    EXPECT_GE(h.size(), 8u);
-    EXPECT_LE(h.size(), 14u);
+    // Wait for eight changes however loaded the machine is (a sanitizer
+    // build on two cores can be slow): a scheduler only delays a phase, so
+    // what must hold is the alternation and that no phase is cut short.
+    std::vector<sim::Transition> h;
+    while ((h = chip.history("LED")).size() < 8 && std::chrono::steady_clock::now() - t0 < 5s)
+      std::this_thread::sleep_for(5ms);
+    ASSERT_GE(h.size(), 8u);
+    for (std::size_t i = 1; i < h.size(); ++i) {
+      EXPECT_NE(h[i].level, h[i - 1].level) << "change " << i;
+      if (i >= 2) {  // h[0] is the request's initial level, not a phase
+        EXPECT_GE(h[i].when - h[i - 1].when, 18ms) << "phase " << i << " cut short";
+      }
+    }
     led.show(LedPattern::on());
-    std::this_thread::sleep_for(30ms);
+    const auto t1 = std::chrono::steady_clock::now();
+    while (!chip.level("LED") && std::chrono::steady_clock::now() - t1 < 5s)
+      std::this_thread::sleep_for(5ms);
+    EXPECT_TRUE(chip.level("LED"));
+    std::this_thread::sleep_for(60ms);  // "on" stays on: no phase follows
     EXPECT_TRUE(chip.level("LED"));
     EXPECT_FALSE(led.last_error());
   }

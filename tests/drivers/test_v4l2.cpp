@@ -187,10 +187,10 @@ TEST(V4l2Sim, UnpluggedIsReportedAndTheCameraReopensWhenItIsBack) {
     ASSERT_TRUE(cam->capture(1s));
     dev.unplug();
     const auto t0 = Clock::now();
-    auto f = cam->capture(1s);
+    auto f = cam->capture(5s);
     ASSERT_FALSE(f);
     EXPECT_NE(f.error().message.find("unplugged"), std::string::npos) << f.error().message;
-    EXPECT_LT(Clock::now() - t0, 200ms);
+    EXPECT_LT(Clock::now() - t0, 1s) << "an unplugged camera is said at once, not at the timeout";
     EXPECT_EQ(dev.mapped_buffers(), 0) << "the buffers of a dead device are let go";
     std::this_thread::sleep_for(60ms);
     EXPECT_FALSE(cam->capture(200ms)) << "still unplugged";
