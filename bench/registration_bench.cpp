@@ -2,7 +2,7 @@
 // the three placement modes (user rectangle, pan angle, nothing), with the
 // per-stage times at the paper's resolution. Prints a table, writes JSON.
 // Usage: registration_bench [--stations N] [--photos K] [--modes rect,pan,none]
-//                           [--ransac ours|paper] [--json FILE]
+//                           [--ransac ours|paper] [--json FILE] [--diagnose]
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -88,17 +88,28 @@ int main(int argc, char** argv) {
   int stations = 30, photos = 12;
   std::string modes_arg = "rect,pan,none", json_path = "bench-registration.json";
   bool paper_ransac = false;  // --ransac paper: 5 trials, a third of the pairs, 15 px (section 3.2)
-  for (int i = 1; i + 1 < argc; i += 2) {
-    if (!std::strcmp(argv[i], "--stations"))
-      stations = std::max(1, std::atoi(argv[i + 1]));
-    else if (!std::strcmp(argv[i], "--photos"))
-      photos = std::max(1, std::atoi(argv[i + 1]));
-    else if (!std::strcmp(argv[i], "--modes"))
-      modes_arg = argv[i + 1];
-    else if (!std::strcmp(argv[i], "--json"))
-      json_path = argv[i + 1];
-    else if (!std::strcmp(argv[i], "--ransac"))
-      paper_ransac = !std::strcmp(argv[i + 1], "paper");
+  // --diagnose: per photo, the first matching's inliers against the truth,
+  // the error of the best Tsai camera for the true lens (the model's floor)
+  // and where the edge refinement takes that camera (the objective's bias).
+  bool diagnose = false;
+  for (int i = 1; i < argc; ++i) {
+    const bool has_value = i + 1 < argc;
+    if (!std::strcmp(argv[i], "--diagnose"))
+      diagnose = true;
+    else if (has_value && !std::strcmp(argv[i], "--stations"))
+      stations = std::max(1, std::atoi(argv[++i]));
+    else if (has_value && !std::strcmp(argv[i], "--photos"))
+      photos = std::max(1, std::atoi(argv[++i]));
+    else if (has_value && !std::strcmp(argv[i], "--modes"))
+      modes_arg = argv[++i];
+    else if (has_value && !std::strcmp(argv[i], "--json"))
+      json_path = argv[++i];
+    else if (has_value && !std::strcmp(argv[i], "--ransac"))
+      paper_ransac = !std::strcmp(argv[++i], "paper");
+    else {
+      std::fprintf(stderr, "registration_bench: unknown or incomplete option '%s'\n", argv[i]);
+      return 2;
+    }
   }
   std::vector<std::string> modes;
   {
@@ -163,6 +174,34 @@ int main(int argc, char** argv) {
           s.coverage = rep.inlier_coverage;
           s.rms = rep.rms_px;
           if (rep.camera) score(st.scan, shot.truth, *rep.camera, s);
+          if (diagnose) {
+            std::vector<double> ex, ey, en;
+            for (size_t i = 0; i < rep.matches.size(); ++i) {
+              if (i >= rep.inlier_mask.size() || !rep.inlier_mask[i]) continue;
+              const auto pt = shot.truth.project(rep.matches[i].laser);
+              if (!pt) continue;
+              ex.push_back(rep.matches[i].photo.x - pt->x());
+              ey.push_back(rep.matches[i].photo.y - pt->y());
+              en.push_back(std::hypot(ex.back(), ey.back()));
+            }
+            {
+              const TsaiImport ti = from_opencv(shot.truth);
+              Sample s3;
+              score(st.scan, shot.truth, ti.camera, s3);
+              const EdgeRefinement et = refine_on_edges(st.scan, shot.image, ti.camera, true);
+              Sample s4;
+              score(st.scan, shot.truth, et.camera, s4);
+              std::fprintf(stderr,
+                           "  best Tsai camera: max residual %.2f px, median error %.2f px; "
+                           "refined from there: %.2f px (mean %.2f -> %.2f)\n",
+                           ti.max_residual_px, s3.median_px, s4.median_px, et.mean_before_px,
+                           et.mean_after_px);
+            }
+            std::fprintf(stderr,
+                         "  first-matching inliers vs truth: n %zu median |e| %.2f px, median dx "
+                         "%.2f dy %.2f, p90 %.2f\n",
+                         en.size(), pct(en, 0.5), pct(ex, 0.5), pct(ey, 0.5), pct(en, 0.9));
+          }
         }
         results[mode].push_back(s);
         per_photo.push_back({{"station", so.seed},
@@ -190,36 +229,44 @@ int main(int argc, char** argv) {
       "\nRegistration against ground truth: %d stations x %d photos (1850 x 444 scan, 1536 x 1024 "
       "photos)\n",
       stations, photos);
-  std::printf("%-5s %8s %10s %10s %9s %9s %9s %9s | %6s %6s %6s %6s %6s\n", "mode", "success",
-              "median px", "p95 px", "rot deg", "centre m", "edge px", "good<5px", "resc s",
-              "match", "calib", "iter", "total");
+  std::printf("%-5s %6s %6s %6s %7s %7s %7s %7s %7s %6s | %5s %5s %5s %5s %5s %5s\n", "mode",
+              "gate", "<2px", "wrong", "med px", "med ok", "p95 px", "rot deg", "ctr m", "edge",
+              "resc", "match", "calib", "iter", "edge", "total");
   nlohmann::json summary = nlohmann::json::object();
   for (const std::string& mode : modes) {
     const auto& v = results[mode];
-    std::vector<double> med, p95, rot, ctr, edge, tr, tm, tc, ti, tt;
-    int ok = 0, good = 0;
+    std::vector<double> med, med_ok, p95, rot, ctr, edge, tr, tm, tc, ti, te, tt;
+    int ok = 0, good = 0, under2 = 0, wrong = 0;
     for (const Sample& s : v) {
       ok += s.success;
       med.push_back(s.median_px);
+      if (s.success) med_ok.push_back(s.median_px);
       p95.push_back(s.p95_px);
       rot.push_back(s.rot_deg);
       ctr.push_back(s.centre_m);
       if (s.edge_px >= 0) edge.push_back(s.edge_px);
       good += s.median_px < 5;
+      under2 += s.median_px < 2;
+      wrong += s.success && s.median_px > 5;
       tr.push_back(s.times.rescale_s);
       tm.push_back(s.times.matching_s);
       tc.push_back(s.times.calibration_s);
       ti.push_back(s.times.iterative_s);
+      te.push_back(s.times.edge_refine_s);
       tt.push_back(s.times.total_s);
     }
     const double n = double(v.size());
     std::printf(
-        "%-5s %7.0f%% %10.2f %10.2f %9.2f %9.3f %9.2f %8.0f%% | %6.2f %6.2f %6.2f %6.2f %6.2f\n",
-        mode.c_str(), 100 * ok / n, pct(med, 0.5), pct(p95, 0.5), pct(rot, 0.5), pct(ctr, 0.5),
-        pct(edge, 0.5), 100 * good / n, pct(tr, 0.5), pct(tm, 0.5), pct(tc, 0.5), pct(ti, 0.5),
-        pct(tt, 0.5));
+        "%-5s %5.0f%% %5.0f%% %6d %7.2f %7.2f %7.2f %7.2f %7.3f %6.2f | %5.2f %5.2f %5.2f %5.2f "
+        "%5.2f %5.2f\n",
+        mode.c_str(), 100 * ok / n, 100 * under2 / n, wrong, pct(med, 0.5), pct(med_ok, 0.5),
+        pct(p95, 0.5), pct(rot, 0.5), pct(ctr, 0.5), pct(edge, 0.5), pct(tr, 0.5), pct(tm, 0.5),
+        pct(tc, 0.5), pct(ti, 0.5), pct(te, 0.5), pct(tt, 0.5));
     summary[mode] = {{"photos", v.size()},
                      {"success_rate", ok / n},
+                     {"under_2px_rate", under2 / n},
+                     {"accepted_but_over_5px", wrong},
+                     {"median_of_median_px_accepted", pct(med_ok, 0.5)},
                      {"good_under_5px_rate", good / n},
                      {"median_of_median_px", pct(med, 0.5)},
                      {"p95_of_median_px", pct(med, 0.95)},
@@ -232,12 +279,15 @@ int main(int argc, char** argv) {
                        {"matching", pct(tm, 0.5)},
                        {"calibration", pct(tc, 0.5)},
                        {"iterative", pct(ti, 0.5)},
+                       {"edge_refinement", pct(te, 0.5)},
                        {"total", pct(tt, 0.5)}}}};
   }
   std::printf(
-      "(median px: per photo, the median reprojection error against the true camera over the scan "
-      "points\n"
-      " it sees; table shows the median over photos, and of the per-photo 95th percentiles)\n");
+      "(gate: passed the quality gate; <2px: median reprojection error under 2 px (the target's\n"
+      " success); wrong: passed the gate but more than 5 px off. med px: per photo, the median\n"
+      " reprojection error against the true camera over the scan points it sees, medians over all\n"
+      " photos and over those the gate passed; p95: median of the per-photo 95th percentiles.\n"
+      " Times: median seconds per stage.)\n");
   std::printf(
       "Paper (Table 1, Pentium III 850 MHz, one photo): rescaling 7 s, matching 4 s, calibration "
       "10 s;\n"

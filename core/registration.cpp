@@ -6,6 +6,9 @@
 #include <functional>
 #include <numbers>
 #include <opencv2/imgproc.hpp>
+#include <optional>
+
+#include "core/least_squares.hpp"
 
 namespace scanrig {
 
@@ -21,7 +24,9 @@ struct GridAngles {
   double az0 = 0, az_step = 0;  // column c at az0 - c * az_step (clockwise)
   double el0 = 0, el_step = 0;  // row r at el0 - r * el_step
 
+  int cols = 1;
   explicit GridAngles(const Scan& s) {
+    cols = s.cols;
     const int mid = s.rows / 2;
     az0 = s.azimuth_rad(mid, 0);
     double total = 0;
@@ -36,14 +41,24 @@ struct GridAngles {
     const double az = az0 - cell.x * az_step, el = el0 - cell.y * el_step;
     return {std::cos(el) * std::cos(az), std::cos(el) * std::sin(az), std::sin(el)};
   }
-  cv::Point2d cell(const Eigen::Vector3d& dir) const {
+  // The cell a direction falls in. Columns are counted clockwise from the
+  // first; a direction in the frame's gap (the part of the turn it did not
+  // scan) goes to the nearer end. With `near_col`, the column is the one of
+  // its whole-turn repeats closest to that column (the far edge of a photo
+  // that straddles the gap or a full turn's seam stays beside its centre).
+  cv::Point2d cell(const Eigen::Vector3d& dir, std::optional<double> near_col = {}) const {
     const double az = std::atan2(dir.y(), dir.x()),
                  el = std::atan2(dir.z(), std::hypot(dir.x(), dir.y()));
-    // Clockwise distance from the first column, in [0, 2 pi), with a little
-    // room to the left of the first column.
-    double d = std::fmod(az0 - az + 4 * std::numbers::pi, 2 * std::numbers::pi);
-    if (d > 2 * std::numbers::pi - 0.3) d -= 2 * std::numbers::pi;
-    return {d / az_step, (el0 - el) / el_step};
+    const double turn = 2 * std::numbers::pi;
+    double d = std::fmod(az0 - az + 2 * turn, turn);  // clockwise from the first column
+    const double span = std::min(turn, az_step * std::max(1, cols - 1));
+    if (d > span / 2 + std::numbers::pi) d -= turn;
+    double col = d / az_step;
+    if (near_col) {
+      const double period = turn / az_step;
+      col -= period * std::round((col - *near_col) / period);
+    }
+    return {col, (el0 - el) / el_step};
   }
 };
 
@@ -315,6 +330,149 @@ cv::Mat warp_to_reflectance(const cv::Mat& photo1, const PlanarTransform& t, cv:
   return out;
 }
 
+namespace {
+
+// Reflectance edges as 3D points, each placed at its sub-cell position
+// across the edge (a parabola through the gradient magnitude at -1, 0, +1
+// cell along the gradient). Edges on depth jumps are left out: there the
+// photo sees the silhouette from another centre than the scanner's.
+std::vector<Eigen::Vector3d> edge_points_3d(const Scan& scan, const cv::Mat& refl8,
+                                            const cv::Mat& mask) {
+  const cv::Mat er = auto_canny(refl8, 0.10, 0.5);
+  cv::Mat f, gx, gy, mag;
+  refl8.convertTo(f, CV_32F);
+  cv::GaussianBlur(f, f, cv::Size(0, 0), 1.2);
+  cv::Sobel(f, gx, CV_32F, 1, 0);
+  cv::Sobel(f, gy, CV_32F, 0, 1);
+  cv::magnitude(gx, gy, mag);
+  auto at = [&](double x, double y) {
+    const int x0 = int(std::floor(x)), y0 = int(std::floor(y));
+    if (x0 < 0 || y0 < 0 || x0 + 1 >= mag.cols || y0 + 1 >= mag.rows) return -1.0;
+    const double fx = x - x0, fy = y - y0;
+    return (1 - fy) * ((1 - fx) * mag.at<float>(y0, x0) + fx * mag.at<float>(y0, x0 + 1)) +
+           fy * ((1 - fx) * mag.at<float>(y0 + 1, x0) + fx * mag.at<float>(y0 + 1, x0 + 1));
+  };
+  std::vector<Eigen::Vector3d> out;
+  for (int r = 1; r + 1 < er.rows; ++r)
+    for (int c = 1; c + 1 < er.cols; ++c) {
+      if (!er.at<uint8_t>(r, c) || !mask.at<uint8_t>(r, c)) continue;
+      float lo = 1e9f, hi = 0;
+      bool all_valid = true;
+      for (int dr = -1; dr <= 1; ++dr)
+        for (int dc = -1; dc <= 1; ++dc) {
+          if (!scan.valid(r + dr, c + dc)) {
+            all_valid = false;
+            continue;
+          }
+          lo = std::min(lo, scan.range_m(r + dr, c + dc));
+          hi = std::max(hi, scan.range_m(r + dr, c + dc));
+        }
+      if (!all_valid || hi - lo > 0.03f * lo + 0.05f) continue;
+      const double m0 = mag.at<float>(r, c);
+      const double n = std::hypot(gx.at<float>(r, c), gy.at<float>(r, c));
+      if (n < 1e-6) continue;
+      const double nx = gx.at<float>(r, c) / n, ny = gy.at<float>(r, c) / n;
+      const double mp = at(c + nx, r + ny), mm = at(c - nx, r - ny);
+      double t = 0;
+      if (mp >= 0 && mm >= 0 && mp + mm - 2 * m0 < -1e-9)
+        t = std::clamp(0.5 * (mm - mp) / (mp + mm - 2 * m0), -0.5, 0.5);
+      Eigen::Vector3d X;
+      if (cell_point_at(scan, {c + t * nx, r + t * ny}, X)) out.push_back(X);
+    }
+  return out;
+}
+
+EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv::Mat& valid,
+                               const cv::Mat& photo_bgr, const TsaiCamera& cam, bool refine_focal) {
+  EdgeRefinement out;
+  out.camera = cam;
+  // Where the camera sees the scan, away from the photo's border.
+  cv::Mat seen;
+  reproject_channel(scan, photo_bgr, cam, 2, &seen);
+  cv::erode(seen & valid, seen, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(5, 5)));
+  const std::vector<Eigen::Vector3d> X = edge_points_3d(scan, refl8, seen);
+  out.edges = static_cast<int>(X.size());
+  if (X.size() < 100) {
+    out.message = "too few reflectance edges in view";
+    return out;
+  }
+  // Photo pixels per scan cell: the photo is smoothed to about that scale,
+  // so that its edges are the ones a scan of that resolution can show.
+  const GridAngles ga(scan);
+  const double ppc = cam.f * std::sqrt(std::abs(ga.az_step * ga.el_step));
+  cv::Mat red = channel_of(photo_bgr, 2), smooth;
+  cv::GaussianBlur(red, smooth, cv::Size(0, 0), std::max(0.5, 0.5 * ppc));
+  const cv::Mat e_photo = auto_canny(smooth, 0.10, 0.5);
+  cv::Mat dist;
+  cv::distanceTransform(e_photo == 0, dist, cv::DIST_L2, cv::DIST_MASK_PRECISE);
+  auto dt = [&](const Eigen::Vector2d& p, double cap) {
+    if (!(p.x() >= 0 && p.y() >= 0 && p.x() < dist.cols - 1 && p.y() < dist.rows - 1)) return cap;
+    const int x0 = int(p.x()), y0 = int(p.y());
+    const double fx = p.x() - x0, fy = p.y() - y0;
+    const double v =
+        (1 - fy) * ((1 - fx) * dist.at<float>(y0, x0) + fx * dist.at<float>(y0, x0 + 1)) +
+        fy * ((1 - fx) * dist.at<float>(y0 + 1, x0) + fx * dist.at<float>(y0 + 1, x0 + 1));
+    return std::min(v, cap);
+  };
+  // Parameters: a rotation vector applied before R, a change of T, and the
+  // log of the focal length's change.
+  auto camera_at = [&](const Eigen::VectorXd& x) {
+    TsaiCamera c = cam;
+    const Eigen::Vector3d w = x.head<3>();
+    const double a = w.norm();
+    if (a > 0) c.R = Eigen::AngleAxisd(a, w / a).toRotationMatrix() * cam.R;
+    c.T = cam.T + x.segment<3>(3);
+    if (refine_focal) c.f = cam.f * std::exp(x(6));
+    return c;
+  };
+  auto cost_of = [&](const TsaiCamera& c, double cap) {
+    double s = 0;
+    for (const auto& P : X) {
+      const auto p = c.project(P);
+      s += p ? dt(*p, cap) : cap;
+    }
+    return s / X.size();
+  };
+  Eigen::VectorXd x = Eigen::VectorXd::Zero(refine_focal ? 7 : 6);
+  out.mean_before_px = cost_of(cam, 2 * ppc);
+  // Coarse to fine: a wide cap pulls from further, a narrow one ignores
+  // edges that only one of the two images has.
+  for (const double cap : {3.0 * ppc, 1.5 * ppc, 0.8 * ppc}) {
+    auto res = [&](const Eigen::VectorXd& xx) {
+      const TsaiCamera c = camera_at(xx);
+      Eigen::VectorXd r(X.size());
+      for (size_t i = 0; i < X.size(); ++i) {
+        const auto p = c.project(X[i]);
+        r(i) = p ? dt(*p, cap) : cap;
+      }
+      return r;
+    };
+    LmOptions lo;
+    lo.max_iterations = 30;
+    lo.relative_tolerance = 1e-6;
+    levenberg_marquardt(res, x, lo);
+  }
+  out.camera = camera_at(x);
+  out.mean_after_px = cost_of(out.camera, 2 * ppc);
+  cv::Mat m1;
+  const cv::Mat r1 = reproject_channel(scan, photo_bgr, out.camera, 2, &m1);
+  out.agreement_after = edge_agreement(refl8, r1, m1 & valid);
+  out.message = "ok";
+  return out;
+}
+
+}  // namespace
+
+EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& cam,
+                               bool refine_focal) {
+  const cv::Mat refl8 = feature_image(scan), valid = feature_mask(scan);
+  EdgeRefinement out = refine_on_edges(scan, refl8, valid, photo_bgr, cam, refine_focal);
+  cv::Mat m0;
+  const cv::Mat r0 = reproject_channel(scan, photo_bgr, cam, 2, &m0);
+  out.agreement_before = edge_agreement(refl8, r0, m0 & valid);
+  return out;
+}
+
 cv::Mat reproject_channel(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& cam,
                           int channel, cv::Mat* mask) {
   const cv::Mat ch = channel_of(photo_bgr, channel);
@@ -371,12 +529,13 @@ std::optional<Placement> predict_placement(const Scan& scan, cv::Size photo, dou
   const GridAngles grid(scan);
   const Eigen::Isometry3d pose = camera_from_laser(pan_deg, mount);
   const Eigen::Matrix3d laser_from_cam = pose.linear().transpose();
-  auto cell_of = [&](double u, double v) {
+  auto ray = [&](double u, double v) {
     const Eigen::Vector3d d((u - (photo.width - 1) / 2.0) / focal_px,
                             (v - (photo.height - 1) / 2.0) / focal_px, 1);
-    return grid.cell(laser_from_cam * d);
+    return Eigen::Vector3d(laser_from_cam * d);
   };
-  const cv::Point2d centre = cell_of(photo.width / 2.0, photo.height / 2.0);
+  const cv::Point2d centre = grid.cell(ray(photo.width / 2.0, photo.height / 2.0));
+  auto cell_of = [&](double u, double v) { return grid.cell(ray(u, v), centre.x); };
   const cv::Point2d top_l = cell_of(0, photo.height / 2.0),
                     top_r = cell_of(photo.width, photo.height / 2.0);
   const cv::Point2d left_t = cell_of(photo.width / 2.0, 0),
@@ -701,6 +860,35 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
     rep.inliers = c2.num_inliers;
   }
   rep.times.iterative_s = since(t0);
+  if (opt.edge_refinement) {
+    t0 = Clock::now();
+    const EdgeRefinement er =
+        refine_on_edges(scan, refl8, valid, photo_bgr, cam, !intrinsics.has_value());
+    auto& e = rep.edge_refinement;
+    e.run = true;
+    e.edges = er.edges;
+    e.mean_before_px = er.mean_before_px;
+    e.mean_after_px = er.mean_after_px;
+    e.agreement_before = agree.mean_capped;
+    e.agreement_after = er.agreement_after.mean_capped;
+    e.accepted = er.message == "ok" && er.agreement_after.mean_capped >= 0 &&
+                 (agree.mean_capped < 0 || er.agreement_after.mean_capped <=
+                                               agree.mean_capped + opt.edge_refinement_tolerance);
+    if (e.accepted) {
+      cam = er.camera;
+      agree = er.agreement_after;
+      med = agree.median;
+      // The control points that agree with the refined camera are its
+      // inliers: the gate's counts and rms are about the camera it passes.
+      int n = 0;
+      for (size_t i = 0; i < final_pts.size(); ++i) {
+        final_mask[i] = reprojection_error(cam, final_pts[i]) <= opt.ransac.threshold;
+        n += final_mask[i];
+      }
+      rep.inliers = n;
+    }
+    rep.times.edge_refine_s = since(t0);
+  }
   rep.camera = cam;
   rep.exported = to_opencv(cam);
   rep.median_edge_after_px = med;

@@ -64,6 +64,13 @@ struct RegistrationOptions {
   double default_centre_sigma_m = 0.5;
   double rescaled_focal_sigma_rel = 0.2;
   int max_iterations = 6;  // section 5 rounds at most
+  // Beyond the paper: the pose (and focal length, without given intrinsics)
+  // refined on edges at the photo's resolution after section 5
+  // (refine_on_edges). Kept unless the edge agreement at the scan's
+  // resolution gets worse by more than the tolerance (a capped mean that is
+  // coarse: the refinement is finer than the measure).
+  bool edge_refinement = true;
+  double edge_refinement_tolerance = 0.05;
   double gate_median_edge_px =
       4.0;  // success needs the median edge distance below this (reflectance px)
   int gate_min_inliers = 15;
@@ -81,7 +88,8 @@ struct Placement {
 };
 
 struct StageTimes {
-  double rescale_s = 0, matching_s = 0, calibration_s = 0, iterative_s = 0, total_s = 0;
+  double rescale_s = 0, matching_s = 0, calibration_s = 0, iterative_s = 0, edge_refine_s = 0,
+         total_s = 0;
 };
 
 struct IterationReport {
@@ -108,6 +116,12 @@ struct RegistrationReport {
   double inlier_coverage = 0;         // convex hull of the inliers / photo area
   double rms_px = 0;
   std::vector<IterationReport> iterations;
+  struct {
+    bool run = false, accepted = false;
+    int edges = 0;
+    double mean_before_px = -1, mean_after_px = -1;  // photo pixels, truncated
+    double agreement_before = -1, agreement_after = -1;
+  } edge_refinement;
   StageTimes times;
   std::vector<Match> matches;        // the first matching's pairs (after the filters)
   std::vector<uint8_t> inlier_mask;  // over `matches`
@@ -157,6 +171,22 @@ EdgeAgreement edge_agreement(const cv::Mat& reflectance8, const cv::Mat& other8,
 // `mask` to the edges of `other` (same grid); -1 with too few edges.
 double median_edge_distance(const cv::Mat& reflectance8, const cv::Mat& other8,
                             const cv::Mat& mask);
+
+// Beyond the paper: the camera's pose (and focal length when asked) refined
+// at the photo's resolution. Every reflectance edge cell, placed at its
+// sub-cell position, is projected into the photo and its distance to the
+// nearest edge of the photo (smoothed to the scan's scale) is minimised,
+// truncated, coarse to fine. Thousands of edges average away the cell's
+// quantisation that limits the corner matches.
+struct EdgeRefinement {
+  TsaiCamera camera;
+  int edges = 0;
+  double mean_before_px = -1, mean_after_px = -1;   // truncated mean distance, photo px
+  EdgeAgreement agreement_before, agreement_after;  // at the scan's resolution
+  std::string message;
+};
+EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& camera,
+                               bool refine_focal);
 
 // Diagnostics like the paper's figures.
 cv::Mat draw_edge_overlay(const cv::Mat& reflectance8, const cv::Mat& other8, const cv::Mat& mask);

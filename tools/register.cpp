@@ -136,11 +136,10 @@ Result<RegistrationReport> register_and_write(const Scan& scan, const Photo& pho
   j["success"] = rep.success;
   j["reason"] = rep.reason;
   j["placement"] = rep.placement.source;
-  j["times_s"] = {{"rescaling", rep.times.rescale_s},
-                  {"matching", rep.times.matching_s},
-                  {"calibration", rep.times.calibration_s},
-                  {"iterative", rep.times.iterative_s},
-                  {"total", rep.times.total_s}};
+  j["times_s"] = {
+      {"rescaling", rep.times.rescale_s},           {"matching", rep.times.matching_s},
+      {"calibration", rep.times.calibration_s},     {"iterative", rep.times.iterative_s},
+      {"edge_refinement", rep.times.edge_refine_s}, {"total", rep.times.total_s}};
   const PlanarTransform& t = rep.rescale.transform;
   j["rescaling"] = {{"tx", t.tx},
                     {"ty", t.ty},
@@ -166,6 +165,13 @@ Result<RegistrationReport> register_and_write(const Scan& scan, const Photo& pho
                    {"median_edge_px", it.median_edge_px},
                    {"accepted", it.accepted}});
   j["iterations"] = its;
+  if (const auto& e = rep.edge_refinement; e.run)
+    j["edge_refinement"] = {{"accepted", e.accepted},
+                            {"edges", e.edges},
+                            {"mean_distance_before_px", e.mean_before_px},
+                            {"mean_distance_after_px", e.mean_after_px},
+                            {"edge_agreement_before", e.agreement_before},
+                            {"edge_agreement_after", e.agreement_after}};
   if (rep.exported) j["opencv_export_max_residual_px"] = rep.exported->max_residual_px;
   std::ofstream(out_dir + "/report.json") << j.dump(1) << "\n";
 

@@ -64,7 +64,8 @@ TEST_F(Registration, FindsTheTrueCameraFromThePanAngle) {
         register_photo(st.scan, shot.image, *place, with_rig_prior(st, shot.pan_deg));
     EXPECT_TRUE(rep.success) << rep.reason;
     ASSERT_TRUE(rep.camera) << rep.reason;
-    EXPECT_LT(median_error(st.scan, shot.truth, *rep.camera), 3.0) << "photo " << k;
+    EXPECT_LT(median_error(st.scan, shot.truth, *rep.camera), 2.0) << "photo " << k;
+    EXPECT_TRUE(rep.edge_refinement.run);
     // Better than the rescaling alone, and than the paper's 6.15 px.
     EXPECT_GE(rep.median_edge_after_px, 0);
     EXPECT_LT(rep.median_edge_after_px, 6.15);
@@ -73,6 +74,46 @@ TEST_F(Registration, FindsTheTrueCameraFromThePanAngle) {
     EXPECT_FALSE(rep.rescale.history.empty());
     EXPECT_LE(rep.exported->max_residual_px, 0.05);
   }
+}
+
+TEST_F(Registration, EdgeRefinementPullsAnOffCameraBackAtThePhotosResolution) {
+  const sim::Station& st = *station_;
+  for (int k : {1, 2}) {
+    const sim::Shot& shot = st.shots[k];
+    TsaiCamera cam = from_opencv(shot.truth).camera;  // the true lens as near as Tsai's model can
+    ASSERT_LT(median_error(st.scan, shot.truth, cam), 0.6);
+    // About three scan cells off: turned and zoomed a little.
+    cam.R = Eigen::AngleAxisd(0.4 * M_PI / 180, Eigen::Vector3d(0.3, 1, 0.2).normalized()) * cam.R;
+    cam.f *= 1.01;
+    const double before = median_error(st.scan, shot.truth, cam);
+    ASSERT_GT(before, 8.0);
+    const EdgeRefinement er = refine_on_edges(st.scan, shot.image, cam, true);
+    EXPECT_EQ(er.message, "ok");
+    EXPECT_GT(er.edges, 500);
+    EXPECT_LT(er.mean_after_px, er.mean_before_px);
+    EXPECT_LT(median_error(st.scan, shot.truth, er.camera), 2.0) << "photo " << k;
+    EXPECT_LE(er.agreement_after.mean_capped, er.agreement_before.mean_capped);
+  }
+}
+
+TEST_F(Registration, APhotoOverTheFramesGapIsPlacedBesideItsCentre) {
+  // A 333-degree frame: the last photo of the plan reaches past the last
+  // column into the unscanned gap. Its far edge must stay to the right of
+  // the grid, not wrap to the left end.
+  const sim::Station& st = *station_;
+  const cv::Size size(st.nominal.camera.width, st.nominal.camera.height);
+  const auto& plan = st.nominal.plan.pan_deg;
+  const auto mid = predict_placement(st.scan, size, st.nominal.camera.focal_px, st.nominal.mount,
+                                     plan[plan.size() / 2]);
+  const auto last =
+      predict_placement(st.scan, size, st.nominal.camera.focal_px, st.nominal.mount, plan.back());
+  ASSERT_TRUE(mid && last);
+  EXPECT_NEAR(last->transform.sx, mid->transform.sx, 0.1 * mid->transform.sx);
+  EXPECT_NEAR(last->transform.sy, mid->transform.sy, 0.1 * mid->transform.sy);
+  EXPECT_NEAR(last->transform.angle_rad, mid->transform.angle_rad, 0.05);
+  EXPECT_GT(last->transform.rect_centre.x, 0.8 * st.scan.cols);
+  const auto outline = last->transform.photo_outline_in_reflectance();
+  for (const cv::Point2d& p : outline) EXPECT_GT(p.x, 0.6 * st.scan.cols);
 }
 
 TEST_F(Registration, RefusesABlankPhoto) {
