@@ -29,6 +29,7 @@ struct Sample {
          coverage = 0, rms = 0;
   StageTimes times;
   int inliers = 0;
+  std::string reason;
 };
 
 double pct(std::vector<double> v, double q) {
@@ -173,6 +174,7 @@ int main(int argc, char** argv) {
           s.edge_mean = rep.mean_edge_after_px;
           s.coverage = rep.inlier_coverage;
           s.rms = rep.rms_px;
+          s.reason = rep.reason;
           if (rep.camera) score(st.scan, shot.truth, *rep.camera, s);
           if (diagnose) {
             std::vector<double> ex, ey, en;
@@ -197,6 +199,28 @@ int main(int argc, char** argv) {
                            ti.max_residual_px, s3.median_px, s4.median_px, et.mean_before_px,
                            et.mean_after_px);
             }
+            if (mode == "pan") {
+              const Eigen::Isometry3d pose = camera_from_laser(shot.pan_deg, st.nominal.mount);
+              TsaiCamera nom;
+              nom.width = shot.image.cols;
+              nom.height = shot.image.rows;
+              nom.f = st.nominal.camera.focal_px;
+              nom.cx = (nom.width - 1) / 2.0;
+              nom.cy = (nom.height - 1) / 2.0;
+              nom.R = pose.linear();
+              nom.T = pose.translation();
+              const auto t1 = std::chrono::steady_clock::now();
+              const PoseSearch ps = search_pose_on_edges(st.scan, shot.image, nom);
+              Sample a, b;
+              score(st.scan, shot.truth, nom, a);
+              score(st.scan, shot.truth, ps.camera, b);
+              std::fprintf(
+                  stderr,
+                  "  pose search from the nominal camera: %.1f -> %.2f px (score %.2f -> %.2f, "
+                  "%.2f s)\n",
+                  a.median_px, b.median_px, ps.score_before_px, ps.score_after_px,
+                  std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count());
+            }
             std::fprintf(stderr,
                          "  first-matching inliers vs truth: n %zu median |e| %.2f px, median dx "
                          "%.2f dy %.2f, p90 %.2f\n",
@@ -219,9 +243,10 @@ int main(int argc, char** argv) {
                              {"inliers", s.inliers}});
         std::fprintf(stderr,
                      "station %d photo %2d %-4s: %s median %.1f px rot %.2f deg inliers %d cover "
-                     "%.2f rms %.2f edge %.2f\n",
+                     "%.2f rms %.2f edge %.2f%s%s\n",
                      so.seed, p, mode.c_str(), s.success ? "ok  " : "FAIL", s.median_px, s.rot_deg,
-                     s.inliers, s.coverage, s.rms, s.edge_mean);
+                     s.inliers, s.coverage, s.rms, s.edge_mean, s.success ? "" : " -- ",
+                     s.success ? "" : s.reason.c_str());
       }
     }
   }

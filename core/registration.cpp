@@ -1,6 +1,7 @@
 #include "core/registration.hpp"
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <functional>
@@ -382,8 +383,45 @@ std::vector<Eigen::Vector3d> edge_points_3d(const Scan& scan, const cv::Mat& ref
   return out;
 }
 
+// Photo pixels per scan cell for a camera of this focal length.
+double photo_pixels_per_cell(const Scan& scan, const TsaiCamera& cam) {
+  const GridAngles ga(scan);
+  return cam.f * std::sqrt(std::abs(ga.az_step * ga.el_step));
+}
+
+// The distance from any photo pixel to the photo's nearest edge, the photo
+// first smoothed to about the scan's cell, so that its edges are the ones a
+// scan of that resolution can show; kept at `scale` of the photo's size.
+struct PhotoEdgeMap {
+  cv::Mat dist;  // CV_32F, in map pixels
+  double scale = 1, ppc = 1;
+  PhotoEdgeMap(const cv::Mat& photo_bgr, double pixels_per_cell, double map_scale)
+      : scale(map_scale), ppc(pixels_per_cell) {
+    cv::Mat red = channel_of(photo_bgr, 2), small, smooth;
+    if (scale < 1)
+      cv::resize(red, small, cv::Size(), scale, scale, cv::INTER_AREA);
+    else
+      small = red;
+    cv::GaussianBlur(small, smooth, cv::Size(0, 0), std::max(0.5, 0.5 * ppc * scale));
+    cv::distanceTransform(auto_canny(smooth, 0.10, 0.5) == 0, dist, cv::DIST_L2,
+                          cv::DIST_MASK_PRECISE);
+  }
+  // In photo pixels, capped; a point outside the photo costs the cap.
+  double distance(const Eigen::Vector2d& photo_px, double cap) const {
+    const double x = photo_px.x() * scale, y = photo_px.y() * scale;
+    if (!(x >= 0 && y >= 0 && x < dist.cols - 1 && y < dist.rows - 1)) return cap;
+    const int x0 = int(x), y0 = int(y);
+    const double fx = x - x0, fy = y - y0;
+    const double v =
+        (1 - fy) * ((1 - fx) * dist.at<float>(y0, x0) + fx * dist.at<float>(y0, x0 + 1)) +
+        fy * ((1 - fx) * dist.at<float>(y0 + 1, x0) + fx * dist.at<float>(y0 + 1, x0 + 1));
+    return std::min(v / scale, cap);
+  }
+};
+
 EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv::Mat& valid,
-                               const cv::Mat& photo_bgr, const TsaiCamera& cam, bool refine_focal) {
+                               const cv::Mat& photo_bgr, const TsaiCamera& cam, bool refine_focal,
+                               bool refine_kappa = false) {
   EdgeRefinement out;
   out.camera = cam;
   // Where the camera sees the scan, away from the photo's border.
@@ -396,26 +434,13 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv:
     out.message = "too few reflectance edges in view";
     return out;
   }
-  // Photo pixels per scan cell: the photo is smoothed to about that scale,
-  // so that its edges are the ones a scan of that resolution can show.
-  const GridAngles ga(scan);
-  const double ppc = cam.f * std::sqrt(std::abs(ga.az_step * ga.el_step));
-  cv::Mat red = channel_of(photo_bgr, 2), smooth;
-  cv::GaussianBlur(red, smooth, cv::Size(0, 0), std::max(0.5, 0.5 * ppc));
-  const cv::Mat e_photo = auto_canny(smooth, 0.10, 0.5);
-  cv::Mat dist;
-  cv::distanceTransform(e_photo == 0, dist, cv::DIST_L2, cv::DIST_MASK_PRECISE);
-  auto dt = [&](const Eigen::Vector2d& p, double cap) {
-    if (!(p.x() >= 0 && p.y() >= 0 && p.x() < dist.cols - 1 && p.y() < dist.rows - 1)) return cap;
-    const int x0 = int(p.x()), y0 = int(p.y());
-    const double fx = p.x() - x0, fy = p.y() - y0;
-    const double v =
-        (1 - fy) * ((1 - fx) * dist.at<float>(y0, x0) + fx * dist.at<float>(y0, x0 + 1)) +
-        fy * ((1 - fx) * dist.at<float>(y0 + 1, x0) + fx * dist.at<float>(y0 + 1, x0 + 1));
-    return std::min(v, cap);
-  };
-  // Parameters: a rotation vector applied before R, a change of T, and the
-  // log of the focal length's change.
+  const PhotoEdgeMap edges(photo_bgr, photo_pixels_per_cell(scan, cam), 1.0);
+  const double ppc = edges.ppc;
+  auto dt = [&](const Eigen::Vector2d& p, double cap) { return edges.distance(p, cap); };
+  const double r2 =
+      0.25 * (double(photo_bgr.cols) * photo_bgr.cols + double(photo_bgr.rows) * photo_bgr.rows);
+  // Parameters: a rotation vector applied before R, a change of T, the log
+  // of the focal length's change and the change of kappa1.
   auto camera_at = [&](const Eigen::VectorXd& x) {
     TsaiCamera c = cam;
     const Eigen::Vector3d w = x.head<3>();
@@ -423,6 +448,9 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv:
     if (a > 0) c.R = Eigen::AngleAxisd(a, w / a).toRotationMatrix() * cam.R;
     c.T = cam.T + x.segment<3>(3);
     if (refine_focal) c.f = cam.f * std::exp(x(6));
+    // kappa1 as the relative change of the radius at the photo's half
+    // diagonal (kappa1 r^2), which is of the order of the other parameters.
+    if (refine_kappa) c.kappa1 = cam.kappa1 + x(refine_focal ? 7 : 6) / r2;
     return c;
   };
   auto cost_of = [&](const TsaiCamera& c, double cap) {
@@ -433,7 +461,7 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv:
     }
     return s / X.size();
   };
-  Eigen::VectorXd x = Eigen::VectorXd::Zero(refine_focal ? 7 : 6);
+  Eigen::VectorXd x = Eigen::VectorXd::Zero(6 + refine_focal + refine_kappa);
   out.mean_before_px = cost_of(cam, 2 * ppc);
   // Coarse to fine: a wide cap pulls from further, a narrow one ignores
   // edges that only one of the two images has.
@@ -461,7 +489,123 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv:
   return out;
 }
 
+PoseSearch search_pose_on_edges(const Scan& scan, const cv::Mat& refl8, const cv::Mat& valid,
+                                const cv::Mat& photo_bgr, const TsaiCamera& initial,
+                                const PoseSearchOptions& o) {
+  PoseSearch out;
+  out.camera = initial;
+  // Reflectance edges the camera may see anywhere in the searched range:
+  // those in view of a camera with a wider lens.
+  TsaiCamera wide = initial;
+  const double widen = std::tan(std::atan(0.5 * photo_bgr.cols / initial.f) +
+                                (o.yaw_pitch_deg + o.roll_deg) * std::numbers::pi / 180) /
+                       (0.5 * photo_bgr.cols / initial.f);
+  wide.f = initial.f / std::max(1.0, widen);
+  cv::Mat seen;
+  reproject_channel(scan, photo_bgr, wide, 2, &seen);
+  std::vector<Eigen::Vector3d> X = edge_points_3d(scan, refl8, seen & valid);
+  if (X.size() < 100) {
+    out.message = "too few reflectance edges near the camera's view";
+    return out;
+  }
+  if (X.size() > 3000) {  // an even subset is as good a score and faster
+    std::vector<Eigen::Vector3d> sub;
+    const double step = double(X.size()) / 3000;
+    for (double i = 0; i < X.size(); i += step) sub.push_back(X[size_t(i)]);
+    X.swap(sub);
+  }
+  out.edges = static_cast<int>(X.size());
+  const double ppc = photo_pixels_per_cell(scan, initial);
+  const PhotoEdgeMap coarse(photo_bgr, ppc, std::min(1.0, 2.0 / ppc));
+  constexpr double kDeg = std::numbers::pi / 180;
+  auto camera_at = [&](double yaw, double pitch, double roll, double log_f) {
+    TsaiCamera c = initial;
+    c.R = (Eigen::AngleAxisd(pitch * kDeg, Eigen::Vector3d::UnitX()) *
+           Eigen::AngleAxisd(yaw * kDeg, Eigen::Vector3d::UnitY()) *
+           Eigen::AngleAxisd(roll * kDeg, Eigen::Vector3d::UnitZ()))
+              .toRotationMatrix() *
+          initial.R;
+    c.T = c.R * (initial.R.transpose() * initial.T);  // the same centre
+    c.f = initial.f * std::exp(log_f);
+    return c;
+  };
+  auto score = [&](const TsaiCamera& c, double cap) {
+    double sum = 0;
+    for (const auto& P : X) {
+      const auto p = c.project(P);
+      sum += p ? coarse.distance(*p, cap) : cap;
+    }
+    return sum / X.size();
+  };
+  out.score_before_px = score(initial, 3 * ppc);
+  // A grid over where the camera points, then a pattern search from the
+  // best few places over all four parameters.
+  const int n = std::max(1, int(std::lround(o.yaw_pitch_deg / o.step_deg)));
+  struct Cell {
+    double cost;
+    int i, j;
+  };
+  std::vector<Cell> grid;
+  for (int i = -n; i <= n; ++i)
+    for (int j = -n; j <= n; ++j)
+      grid.push_back({score(camera_at(i * o.step_deg, j * o.step_deg, 0, 0), 4 * ppc), i, j});
+  std::sort(grid.begin(), grid.end(), [](const Cell& a, const Cell& b) { return a.cost < b.cost; });
+  std::vector<Cell> starts;
+  for (const Cell& c : grid) {
+    if (starts.size() >= 6) break;
+    bool distinct = true;
+    for (const Cell& d : starts) distinct &= std::max(std::abs(c.i - d.i), std::abs(c.j - d.j)) > 2;
+    if (distinct) starts.push_back(c);
+  }
+  double best = 1e18;
+  std::array<double, 4> best_x{};
+  const std::array<double, 4> lo{-o.yaw_pitch_deg, -o.yaw_pitch_deg, -o.roll_deg,
+                                 std::log(1 - o.focal_rel)},
+      hi{o.yaw_pitch_deg, o.yaw_pitch_deg, o.roll_deg, std::log(1 + o.focal_rel)};
+  for (const Cell& st : starts) {
+    std::array<double, 4> x{st.i * o.step_deg, st.j * o.step_deg, 0, 0};
+    std::array<double, 4> step{o.step_deg / 2, o.step_deg / 2, o.roll_deg / 3, o.focal_rel / 4};
+    const double cap = 2.5 * ppc;
+    double cost = score(camera_at(x[0], x[1], x[2], x[3]), cap);
+    for (int round = 0; round < 6; ++round) {
+      bool moved = true;
+      for (int pass = 0; pass < 8 && moved; ++pass) {
+        moved = false;
+        for (int k = 0; k < 4; ++k)
+          for (const double sgn : {-1.0, 1.0}) {
+            std::array<double, 4> y = x;
+            y[k] = std::clamp(y[k] + sgn * step[k], lo[k], hi[k]);
+            const double cy = score(camera_at(y[0], y[1], y[2], y[3]), cap);
+            if (cy < cost - 1e-9) {
+              cost = cy;
+              x = y;
+              moved = true;
+            }
+          }
+      }
+      for (double& v : step) v /= 2;
+    }
+    if (cost < best) {
+      best = cost;
+      best_x = x;
+    }
+  }
+  const TsaiCamera found = camera_at(best_x[0], best_x[1], best_x[2], best_x[3]);
+  const EdgeRefinement fine =
+      refine_on_edges(scan, refl8, valid, photo_bgr, found, o.refine_focal, o.refine_focal);
+  out.camera = fine.message == "ok" ? fine.camera : found;
+  out.score_after_px = score(out.camera, 3 * ppc);
+  out.message = "ok";
+  return out;
+}
+
 }  // namespace
+
+PoseSearch search_pose_on_edges(const Scan& scan, const cv::Mat& photo_bgr,
+                                const TsaiCamera& initial, const PoseSearchOptions& options) {
+  return search_pose_on_edges(scan, feature_image(scan), feature_mask(scan), photo_bgr, initial,
+                              options);
+}
 
 EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& cam,
                                bool refine_focal) {
@@ -679,9 +823,178 @@ RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& phot
   return *best;
 }
 
-RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
-                                  const Placement& placement, const RegistrationOptions& opt,
-                                  const std::optional<TsaiCamera>& intrinsics) {
+namespace {
+
+// Section 5's matching: each reflectance corner searched by dfd around
+// itself in `rr`, the photo's channel re-projected into the grid by `cam`;
+// the pair is the corner's 3D point and the photo pixel `cam` gives the
+// matched cell.
+std::vector<Correspondence> match_around(const Scan& scan, const cv::Mat& refl8,
+                                         const cv::Mat& valid, const cv::Mat& rr,
+                                         const cv::Mat& rr_mask, const TsaiCamera& cam,
+                                         const MatchOptions& m) {
+  const int half = m.template_size / 2;
+  const cv::Mat mv = rr_mask & valid;
+  const cv::Mat g_r = gradient_image(refl8, mv), g_rr = gradient_image(rr, mv);
+  const auto c_refl = harris_corners(refl8, mv, m);
+  const auto c_rr =
+      m.iterative_corner_to_corner ? harris_corners(rr, mv, m) : std::vector<cv::Point>{};
+  std::vector<Correspondence> next;
+  const double rad = m.iterative_radius;
+  for (const cv::Point& p : c_refl) {
+    double best = 1e9;
+    cv::Point bq(-1, -1);
+    auto consider = [&](cv::Point q) {
+      const double d = dfd(g_r, mv, p, g_rr, mv, q, half);
+      if (d >= 0 && d < best) {
+        best = d;
+        bq = q;
+      }
+    };
+    if (m.iterative_corner_to_corner) {
+      for (const cv::Point& q : c_rr)
+        if (std::abs(q.x - p.x) <= rad && std::abs(q.y - p.y) <= rad) consider(q);
+    } else {
+      for (int dy = -int(rad); dy <= int(rad); ++dy)
+        for (int dx = -int(rad); dx <= int(rad); ++dx) consider({p.x + dx, p.y + dy});
+    }
+    Eigen::Vector3d Xp, Xq;
+    if (bq.x < 0 || !cell_point(scan, p, Xp)) continue;
+    const cv::Point2d qs =
+        refine_minimum(bq, best, [&](cv::Point q) { return dfd(g_r, mv, p, g_rr, mv, q, half); });
+    if (!cell_point_at(scan, qs, Xq)) continue;
+    const auto px = cam.project(Xq);
+    if (!px) continue;
+    next.push_back({Xp, *px});
+  }
+  return next;
+}
+
+// Section 5 onward from a first camera and its control points: iterative
+// re-matching on the re-projected red channel, the edge refinement, the
+// report's figures and the quality gate.
+void finish_from_camera(const Scan& scan, const cv::Mat& refl8, const cv::Mat& valid,
+                        const cv::Mat& photo_bgr, const RegistrationOptions& o,
+                        const std::optional<TsaiCamera>& intrinsics, TsaiCamera cam,
+                        std::vector<Correspondence> final_pts, std::vector<uint8_t> final_mask,
+                        RegistrationReport& rep) {
+  cv::Mat rmask;
+  const cv::Mat first = reproject_channel(scan, photo_bgr, cam, 2, &rmask);
+  EdgeAgreement agree = edge_agreement(refl8, first, rmask & valid);
+  double med = agree.median;
+  rep.iterations.push_back({static_cast<int>(final_pts.size()), rep.inliers, med, true});
+
+  // 4. Iterative calibration (section 5): corners in the reflectance and in
+  // the re-projected red channel, matched to their best neighbour by dfd.
+  auto t0 = Clock::now();
+  cv::Mat rr = first, rr_mask = rmask;  // the current camera's re-projection
+  for (int it = 0; it < o.max_iterations; ++it) {
+    const std::vector<Correspondence> next =
+        match_around(scan, refl8, valid, rr, rr_mask, cam, o.match);
+    Calibration c2 = calibrate(next, photo_bgr.size(), o, intrinsics);
+    if (!c2.camera) break;
+    cv::Mat m2;
+    const cv::Mat again = reproject_channel(scan, photo_bgr, *c2.camera, 2, &m2);
+    const EdgeAgreement agree2 = edge_agreement(refl8, again, m2 & valid);
+    const double med2 = agree2.median;
+    // The median is coarse (distances between pixels); decide on the capped mean.
+    const bool better = agree2.mean_capped >= 0 &&
+                        (agree.mean_capped < 0 || agree2.mean_capped < agree.mean_capped - 1e-3);
+    rep.iterations.push_back({static_cast<int>(next.size()), c2.num_inliers, med2, better});
+    if (!better) break;
+    cam = *c2.camera;
+    rr = again;
+    rr_mask = m2;
+    med = med2;
+    agree = agree2;
+    final_pts = next;
+    final_mask = c2.inliers;
+    rep.inliers = c2.num_inliers;
+  }
+  rep.times.iterative_s = since(t0);
+  if (o.edge_refinement) {
+    t0 = Clock::now();
+    const EdgeRefinement er =
+        refine_on_edges(scan, refl8, valid, photo_bgr, cam, !intrinsics.has_value());
+    auto& e = rep.edge_refinement;
+    e.run = true;
+    e.edges = er.edges;
+    e.mean_before_px = er.mean_before_px;
+    e.mean_after_px = er.mean_after_px;
+    e.agreement_before = agree.mean_capped;
+    e.agreement_after = er.agreement_after.mean_capped;
+    e.accepted = er.message == "ok" && er.agreement_after.mean_capped >= 0 &&
+                 (agree.mean_capped < 0 || er.agreement_after.mean_capped <=
+                                               agree.mean_capped + o.edge_refinement_tolerance);
+    if (e.accepted) {
+      cam = er.camera;
+      agree = er.agreement_after;
+      med = agree.median;
+      // The control points that agree with the refined camera are its
+      // inliers: the gate's counts and rms are about the camera it passes.
+      int n = 0;
+      for (size_t i = 0; i < final_pts.size(); ++i) {
+        final_mask[i] = reprojection_error(cam, final_pts[i]) <= o.ransac.threshold;
+        n += final_mask[i];
+      }
+      rep.inliers = n;
+    }
+    rep.times.edge_refine_s = since(t0);
+  }
+  rep.camera = cam;
+  rep.exported = to_opencv(cam);
+  rep.median_edge_after_px = med;
+  rep.mean_edge_after_px = agree.mean_capped;
+  {
+    std::vector<Correspondence> in;
+    for (size_t i = 0; i < final_pts.size(); ++i)
+      if (final_mask[i]) in.push_back(final_pts[i]);
+    double s = 0;
+    std::vector<cv::Point2f> hull_pts;
+    for (const auto& c : in) {
+      s += std::pow(reprojection_error(cam, c), 2);
+      hull_pts.emplace_back(float(c.pixel.x()), float(c.pixel.y()));
+    }
+    rep.rms_px = in.empty() ? 0 : std::sqrt(s / in.size());
+    if (hull_pts.size() >= 3) {
+      std::vector<cv::Point2f> hull;
+      cv::convexHull(hull_pts, hull);
+      rep.inlier_coverage = cv::contourArea(hull) / (double(photo_bgr.cols) * photo_bgr.rows);
+    }
+  }
+  // 5. Quality gate.
+  if (med < 0) {
+    rep.reason = "no edges to compare after calibration";
+  } else if (rep.inliers < o.gate_min_inliers) {
+    rep.reason = "too few inliers (" + std::to_string(rep.inliers) + " < " +
+                 std::to_string(o.gate_min_inliers) + ")";
+  } else if (rep.inlier_coverage < o.gate_min_coverage) {
+    rep.reason = "control points cover only " + std::to_string(int(100 * rep.inlier_coverage)) +
+                 "% of the photo (gate " + std::to_string(int(100 * o.gate_min_coverage)) + "%)";
+  } else if (rep.rms_px > o.gate_max_rms_px) {
+    rep.reason = "reprojection rms " + std::to_string(rep.rms_px) + " px above the gate of " +
+                 std::to_string(o.gate_max_rms_px) + " px";
+  } else if (agree.mean_capped > o.gate_mean_edge_px) {
+    rep.reason = "mean edge distance " + std::to_string(agree.mean_capped) +
+                 " px above the gate of " + std::to_string(o.gate_mean_edge_px) + " px";
+  } else if (med > o.gate_median_edge_px) {
+    rep.reason = "median edge distance " + std::to_string(med) + " px above the gate of " +
+                 std::to_string(o.gate_median_edge_px) + " px (photo of another place?)";
+  } else {
+    rep.success = true;
+    rep.reason = "registered: median edge distance " + std::to_string(med) + " px, " +
+                 std::to_string(rep.inliers) + " inliers";
+  }
+}
+
+// The paper's way: rescaling, matching, calibration, then section 5 on.
+// `used` is the prior the calibration had (what the rig says, or what the
+// rescaling implies).
+RegistrationReport register_planar(const Scan& scan, const cv::Mat& photo_bgr,
+                                   const Placement& placement, const RegistrationOptions& opt,
+                                   const std::optional<TsaiCamera>& intrinsics,
+                                   std::optional<CameraPrior>& used) {
+  used = opt.tsai.prior;
   RegistrationReport rep;
   rep.placement = placement;
   const auto t_all = Clock::now();
@@ -781,6 +1094,7 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
     }
     o.tsai.prior = prior;
   }
+  used = o.tsai.prior;
   Calibration cal = calibrate(pts, photo_bgr.size(), o, intrinsics);
   rep.times.calibration_s = since(t0);
   rep.ransac_stop = cal.stop;
@@ -792,148 +1106,89 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
   }
   rep.inlier_mask = cal.inliers;
   rep.inliers = cal.num_inliers;
-  TsaiCamera cam = *cal.camera;
-  std::vector<Correspondence> final_pts = pts;  // the accepted calibration's control points
-  std::vector<uint8_t> final_mask = cal.inliers;
-  cv::Mat rmask;
-  const cv::Mat first = reproject_channel(scan, photo_bgr, cam, 2, &rmask);
-  EdgeAgreement agree = edge_agreement(refl8, first, rmask & valid);
-  double med = agree.median;
-  rep.iterations.push_back({static_cast<int>(pts.size()), cal.num_inliers, med, true});
-
-  // 4. Iterative calibration (section 5): corners in the reflectance and in
-  // the re-projected red channel, matched to their best neighbour by dfd.
-  t0 = Clock::now();
-  cv::Mat rr = first, rr_mask = rmask;  // the current camera's re-projection
-  for (int it = 0; it < opt.max_iterations; ++it) {
-    const cv::Mat mv = rr_mask & valid;
-    const cv::Mat g_r = gradient_image(refl8, mv), g_rr = gradient_image(rr, mv);
-    const auto c_refl = harris_corners(refl8, mv, opt.match);
-    const auto c_rr = opt.match.iterative_corner_to_corner ? harris_corners(rr, mv, opt.match)
-                                                           : std::vector<cv::Point>{};
-    std::vector<Correspondence> next;
-    const double rad = opt.match.iterative_radius;
-    for (const cv::Point& p : c_refl) {
-      double best = 1e9;
-      cv::Point bq(-1, -1);
-      auto consider = [&](cv::Point q) {
-        const double d = dfd(g_r, mv, p, g_rr, mv, q, half);
-        if (d >= 0 && d < best) {
-          best = d;
-          bq = q;
-        }
-      };
-      if (opt.match.iterative_corner_to_corner) {
-        for (const cv::Point& q : c_rr)
-          if (std::abs(q.x - p.x) <= rad && std::abs(q.y - p.y) <= rad) consider(q);
-      } else {
-        for (int dy = -int(rad); dy <= int(rad); ++dy)
-          for (int dx = -int(rad); dx <= int(rad); ++dx) consider({p.x + dx, p.y + dy});
-      }
-      Eigen::Vector3d Xp, Xq;
-      if (bq.x < 0 || !cell_point(scan, p, Xp)) continue;
-      const cv::Point2d qs =
-          refine_minimum(bq, best, [&](cv::Point q) { return dfd(g_r, mv, p, g_rr, mv, q, half); });
-      if (!cell_point_at(scan, qs, Xq)) continue;
-      const auto px = cam.project(Xq);
-      if (!px) continue;
-      next.push_back({Xp, *px});
-    }
-    Calibration c2 = calibrate(next, photo_bgr.size(), o, intrinsics);
-    if (!c2.camera) break;
-    cv::Mat m2;
-    const cv::Mat again = reproject_channel(scan, photo_bgr, *c2.camera, 2, &m2);
-    const EdgeAgreement agree2 = edge_agreement(refl8, again, m2 & valid);
-    const double med2 = agree2.median;
-    // The median is coarse (distances between pixels); decide on the capped mean.
-    const bool better = agree2.mean_capped >= 0 &&
-                        (agree.mean_capped < 0 || agree2.mean_capped < agree.mean_capped - 1e-3);
-    rep.iterations.push_back({static_cast<int>(next.size()), c2.num_inliers, med2, better});
-    if (!better) break;
-    cam = *c2.camera;
-    rr = again;
-    rr_mask = m2;
-    med = med2;
-    agree = agree2;
-    final_pts = next;
-    final_mask = c2.inliers;
-    rep.inliers = c2.num_inliers;
-  }
-  rep.times.iterative_s = since(t0);
-  if (opt.edge_refinement) {
-    t0 = Clock::now();
-    const EdgeRefinement er =
-        refine_on_edges(scan, refl8, valid, photo_bgr, cam, !intrinsics.has_value());
-    auto& e = rep.edge_refinement;
-    e.run = true;
-    e.edges = er.edges;
-    e.mean_before_px = er.mean_before_px;
-    e.mean_after_px = er.mean_after_px;
-    e.agreement_before = agree.mean_capped;
-    e.agreement_after = er.agreement_after.mean_capped;
-    e.accepted = er.message == "ok" && er.agreement_after.mean_capped >= 0 &&
-                 (agree.mean_capped < 0 || er.agreement_after.mean_capped <=
-                                               agree.mean_capped + opt.edge_refinement_tolerance);
-    if (e.accepted) {
-      cam = er.camera;
-      agree = er.agreement_after;
-      med = agree.median;
-      // The control points that agree with the refined camera are its
-      // inliers: the gate's counts and rms are about the camera it passes.
-      int n = 0;
-      for (size_t i = 0; i < final_pts.size(); ++i) {
-        final_mask[i] = reprojection_error(cam, final_pts[i]) <= opt.ransac.threshold;
-        n += final_mask[i];
-      }
-      rep.inliers = n;
-    }
-    rep.times.edge_refine_s = since(t0);
-  }
-  rep.camera = cam;
-  rep.exported = to_opencv(cam);
-  rep.median_edge_after_px = med;
-  rep.mean_edge_after_px = agree.mean_capped;
-  {
-    std::vector<Correspondence> in;
-    for (size_t i = 0; i < final_pts.size(); ++i)
-      if (final_mask[i]) in.push_back(final_pts[i]);
-    double s = 0;
-    std::vector<cv::Point2f> hull_pts;
-    for (const auto& c : in) {
-      s += std::pow(reprojection_error(cam, c), 2);
-      hull_pts.emplace_back(float(c.pixel.x()), float(c.pixel.y()));
-    }
-    rep.rms_px = in.empty() ? 0 : std::sqrt(s / in.size());
-    if (hull_pts.size() >= 3) {
-      std::vector<cv::Point2f> hull;
-      cv::convexHull(hull_pts, hull);
-      rep.inlier_coverage = cv::contourArea(hull) / (double(photo_bgr.cols) * photo_bgr.rows);
-    }
-  }
-  // 5. Quality gate.
-  if (med < 0) {
-    rep.reason = "no edges to compare after calibration";
-  } else if (rep.inliers < opt.gate_min_inliers) {
-    rep.reason = "too few inliers (" + std::to_string(rep.inliers) + " < " +
-                 std::to_string(opt.gate_min_inliers) + ")";
-  } else if (rep.inlier_coverage < opt.gate_min_coverage) {
-    rep.reason = "control points cover only " + std::to_string(int(100 * rep.inlier_coverage)) +
-                 "% of the photo (gate " + std::to_string(int(100 * opt.gate_min_coverage)) + "%)";
-  } else if (rep.rms_px > opt.gate_max_rms_px) {
-    rep.reason = "reprojection rms " + std::to_string(rep.rms_px) + " px above the gate of " +
-                 std::to_string(opt.gate_max_rms_px) + " px";
-  } else if (agree.mean_capped > opt.gate_mean_edge_px) {
-    rep.reason = "mean edge distance " + std::to_string(agree.mean_capped) +
-                 " px above the gate of " + std::to_string(opt.gate_mean_edge_px) + " px";
-  } else if (med > opt.gate_median_edge_px) {
-    rep.reason = "median edge distance " + std::to_string(med) + " px above the gate of " +
-                 std::to_string(opt.gate_median_edge_px) + " px (photo of another place?)";
-  } else {
-    rep.success = true;
-    rep.reason = "registered: median edge distance " + std::to_string(med) + " px, " +
-                 std::to_string(rep.inliers) + " inliers";
-  }
+  finish_from_camera(scan, refl8, valid, photo_bgr, o, intrinsics, *cal.camera, pts, cal.inliers,
+                     rep);
   rep.times.total_s = since(t_all);
+  return rep;
+}
+
+// The rig's rough camera from a prior that says where it looks.
+std::optional<TsaiCamera> rough_camera(const std::optional<CameraPrior>& prior, cv::Size photo,
+                                       const std::optional<TsaiCamera>& intrinsics) {
+  if (!prior || !prior->rotation || !(prior->focal_px || intrinsics)) return std::nullopt;
+  TsaiCamera c;
+  if (intrinsics) {
+    c = *intrinsics;
+  } else {
+    c.f = *prior->focal_px;
+    c.cx = (photo.width - 1) / 2.0;
+    c.cy = (photo.height - 1) / 2.0;
+  }
+  c.width = photo.width;
+  c.height = photo.height;
+  c.R = *prior->rotation;
+  c.T = -c.R * prior->centre_laser.value_or(Eigen::Vector3d::Zero());
+  return c;
+}
+
+}  // namespace
+
+RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
+                                  const Placement& placement, const RegistrationOptions& opt,
+                                  const std::optional<TsaiCamera>& intrinsics) {
+  const auto t_all = Clock::now();
+  std::optional<CameraPrior> used;
+  RegistrationReport rep = register_planar(scan, photo_bgr, placement, opt, intrinsics, used);
+  if (rep.success || !opt.pose_search_fallback || photo_bgr.empty()) return rep;
+  const auto rough = rough_camera(used, photo_bgr.size(), intrinsics);
+  if (!rough) return rep;
+  // The planar rescaling could not start the pipeline (or its camera failed
+  // the gate): start section 5 from the rig's camera, turned to where the
+  // reflectance edges fit the photo's (beyond the paper).
+  const auto t0 = Clock::now();
+  const cv::Mat refl8 = feature_image(scan), valid = feature_mask(scan);
+  PoseSearchOptions po = opt.pose_search;
+  if (intrinsics) {
+    po.focal_rel = 0;
+    po.refine_focal = false;
+  }
+  const PoseSearch ps = search_pose_on_edges(scan, refl8, valid, photo_bgr, *rough, po);
+  rep.pose_search.run = true;
+  rep.pose_search.score_before_px = ps.score_before_px;
+  rep.pose_search.score_after_px = ps.score_after_px;
+  if (ps.message != "ok") {
+    rep.reason += "; pose search from the rig's camera: " + ps.message;
+    rep.times.pose_search_s = since(t0);
+    rep.times.total_s = since(t_all);
+    return rep;
+  }
+  RegistrationOptions o = opt;
+  o.tsai.prior = used;
+  RegistrationReport alt = rep;  // the placement, rescaling and first matching stay on record
+  alt.iterations.clear();
+  alt.edge_refinement = {};
+  cv::Mat rmask;
+  const cv::Mat rr = reproject_channel(scan, photo_bgr, ps.camera, 2, &rmask);
+  const std::vector<Correspondence> pts =
+      match_around(scan, refl8, valid, rr, rmask, ps.camera, o.match);
+  std::vector<uint8_t> mask(pts.size());
+  alt.inliers = 0;
+  for (size_t i = 0; i < pts.size(); ++i) {
+    mask[i] = reprojection_error(ps.camera, pts[i]) <= o.ransac.threshold;
+    alt.inliers += mask[i];
+  }
+  finish_from_camera(scan, refl8, valid, photo_bgr, o, intrinsics, ps.camera, pts, mask, alt);
+  alt.times.pose_search_s = since(t0);
+  alt.times.total_s = since(t_all);
+  if (alt.success) {
+    alt.pose_search.used = true;
+    alt.reason = "from the pose search (the planar rescaling's camera failed: " + rep.reason +
+                 "); " + alt.reason;
+    return alt;
+  }
+  rep.reason += "; pose search from the rig's camera: " + alt.reason;
+  rep.times.pose_search_s = alt.times.pose_search_s;
+  rep.times.total_s = alt.times.total_s;
   return rep;
 }
 

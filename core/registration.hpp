@@ -48,6 +48,19 @@ struct Match {
   double dfd = 0;           // mean absolute gradient difference, 0..1
 };
 
+// Beyond the paper: a camera found from a rough one (the rig's nominal
+// camera at the pan angle, say) by searching where it points, its roll and
+// focal length so that the reflectance edges land on the photo's edges — a
+// grid over the direction, a pattern search from the best places, then
+// refine_on_edges. For when the planar rescaling cannot start the pipeline
+// (a photo that a texture such as brickwork fills). The centre is kept.
+struct PoseSearchOptions {
+  double yaw_pitch_deg = 5;  // searched either way about the camera's x and y axes
+  double step_deg = 0.5;     // of the grid
+  double roll_deg = 3;
+  double focal_rel = 0.08;
+  bool refine_focal = true;  // in the final refine_on_edges
+};
 struct RegistrationOptions {
   RescaleOptions rescale;
   MatchOptions match;
@@ -71,6 +84,12 @@ struct RegistrationOptions {
   // coarse: the refinement is finer than the measure).
   bool edge_refinement = true;
   double edge_refinement_tolerance = 0.05;
+  // Beyond the paper: when the planar path's camera fails the gate and the
+  // prior says where the camera looks (a pan angle and the rig's mount),
+  // section 5 starts again from that camera, turned by
+  // search_pose_on_edges.
+  bool pose_search_fallback = true;
+  PoseSearchOptions pose_search;
   double gate_median_edge_px =
       4.0;  // success needs the median edge distance below this (reflectance px)
   int gate_min_inliers = 15;
@@ -89,7 +108,7 @@ struct Placement {
 
 struct StageTimes {
   double rescale_s = 0, matching_s = 0, calibration_s = 0, iterative_s = 0, edge_refine_s = 0,
-         total_s = 0;
+         pose_search_s = 0, total_s = 0;
 };
 
 struct IterationReport {
@@ -122,6 +141,10 @@ struct RegistrationReport {
     double mean_before_px = -1, mean_after_px = -1;  // photo pixels, truncated
     double agreement_before = -1, agreement_after = -1;
   } edge_refinement;
+  struct {
+    bool run = false, used = false;  // used: the camera comes from the pose search
+    double score_before_px = -1, score_after_px = -1;
+  } pose_search;
   StageTimes times;
   std::vector<Match> matches;        // the first matching's pairs (after the filters)
   std::vector<uint8_t> inlier_mask;  // over `matches`
@@ -187,6 +210,15 @@ struct EdgeRefinement {
 };
 EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& camera,
                                bool refine_focal);
+
+struct PoseSearch {
+  TsaiCamera camera;
+  int edges = 0;
+  double score_before_px = -1, score_after_px = -1;  // truncated mean edge distance
+  std::string message;
+};
+PoseSearch search_pose_on_edges(const Scan& scan, const cv::Mat& photo_bgr,
+                                const TsaiCamera& initial, const PoseSearchOptions& options = {});
 
 // Diagnostics like the paper's figures.
 cv::Mat draw_edge_overlay(const cv::Mat& reflectance8, const cv::Mat& other8, const cv::Mat& mask);

@@ -172,6 +172,10 @@ Result<RegistrationReport> register_and_write(const Scan& scan, const Photo& pho
                             {"mean_distance_after_px", e.mean_after_px},
                             {"edge_agreement_before", e.agreement_before},
                             {"edge_agreement_after", e.agreement_after}};
+  if (const auto& q = rep.pose_search; q.run)
+    j["pose_search"] = {{"used", q.used},
+                        {"score_before_px", q.score_before_px},
+                        {"score_after_px", q.score_after_px}};
   if (rep.exported) j["opencv_export_max_residual_px"] = rep.exported->max_residual_px;
   std::ofstream(out_dir + "/report.json") << j.dump(1) << "\n";
 
