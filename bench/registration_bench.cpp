@@ -3,6 +3,7 @@
 // per-stage times at the paper's resolution. Prints a table, writes JSON.
 // Usage: registration_bench [--stations N] [--photos K] [--modes rect,pan,none]
 //                           [--ransac ours|paper] [--json FILE] [--diagnose]
+//                           [--first-seed S]
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -30,6 +31,7 @@ struct Sample {
   StageTimes times;
   int inliers = 0;
   std::string reason;
+  double contrast = -1;
 };
 
 double pct(std::vector<double> v, double q) {
@@ -93,12 +95,15 @@ int main(int argc, char** argv) {
   // the error of the best Tsai camera for the true lens (the model's floor)
   // and where the edge refinement takes that camera (the objective's bias).
   bool diagnose = false;
+  unsigned first_seed = 1000;  // --first-seed: stations first_seed, first_seed + 1, ...
   for (int i = 1; i < argc; ++i) {
     const bool has_value = i + 1 < argc;
     if (!std::strcmp(argv[i], "--diagnose"))
       diagnose = true;
     else if (has_value && !std::strcmp(argv[i], "--stations"))
       stations = std::max(1, std::atoi(argv[++i]));
+    else if (has_value && !std::strcmp(argv[i], "--first-seed"))
+      first_seed = unsigned(std::max(0, std::atoi(argv[++i])));
     else if (has_value && !std::strcmp(argv[i], "--photos"))
       photos = std::max(1, std::atoi(argv[++i]));
     else if (has_value && !std::strcmp(argv[i], "--modes"))
@@ -121,7 +126,7 @@ int main(int argc, char** argv) {
   nlohmann::json per_photo = nlohmann::json::array();
   for (int k = 0; k < stations; ++k) {
     sim::StationOptions so;
-    so.seed = 1000 + k;
+    so.seed = first_seed + k;
     so.photos = photos;
     so.scene = k % 3 == 2 ? sim::SceneKind::kFarmhouse : sim::SceneKind::kLaboratory;
     so.mount = k % 4 == 1   ? sim::MountKind::kPortrait
@@ -175,6 +180,7 @@ int main(int argc, char** argv) {
           s.coverage = rep.inlier_coverage;
           s.rms = rep.rms_px;
           s.reason = rep.reason;
+          s.contrast = rep.edge_contrast;
           if (rep.camera) score(st.scan, shot.truth, *rep.camera, s);
           if (diagnose) {
             std::vector<double> ex, ey, en;
@@ -240,7 +246,8 @@ int main(int argc, char** argv) {
                              {"edge_mean_px", s.edge_mean},
                              {"coverage", s.coverage},
                              {"rms_px", s.rms},
-                             {"inliers", s.inliers}});
+                             {"inliers", s.inliers},
+                             {"edge_contrast", s.contrast}});
         std::fprintf(stderr,
                      "station %d photo %2d %-4s: %s median %.1f px rot %.2f deg inliers %d cover "
                      "%.2f rms %.2f edge %.2f%s%s\n",

@@ -825,6 +825,44 @@ RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& phot
 
 namespace {
 
+// How much better the camera lays the reflectance edges on the photo's than
+// the same camera turned by a few cells would: the mean truncated distance
+// of the turned cameras over the camera's own. A right camera sits in a
+// sharp minimum; one in a wrong place, or over a photo of texture, does not.
+double edge_contrast(const Scan& scan, const cv::Mat& refl8, const cv::Mat& valid,
+                     const cv::Mat& photo_bgr, const TsaiCamera& cam) {
+  cv::Mat seen;
+  reproject_channel(scan, photo_bgr, cam, 2, &seen);
+  cv::erode(seen & valid, seen, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(5, 5)));
+  const std::vector<Eigen::Vector3d> X = edge_points_3d(scan, refl8, seen);
+  if (X.size() < 100) return -1;
+  const double ppc = photo_pixels_per_cell(scan, cam);
+  const PhotoEdgeMap map(photo_bgr, ppc, std::min(1.0, 2.0 / ppc));
+  const double cap = 2 * ppc;
+  auto score = [&](const TsaiCamera& c) {
+    double sum = 0;
+    for (const auto& P : X) {
+      const auto p = c.project(P);
+      sum += p ? map.distance(*p, cap) : cap;
+    }
+    return sum / X.size();
+  };
+  const double s0 = score(cam);
+  const double a = 3 * ppc / cam.f;  // three cells, in radians
+  double turned = 0;
+  int n = 0;
+  for (int k = 0; k < 8; ++k) {
+    const double t = k * std::numbers::pi / 4;
+    TsaiCamera c = cam;
+    const Eigen::Vector3d axis(std::cos(t), std::sin(t), 0);
+    c.R = Eigen::AngleAxisd(a, axis).toRotationMatrix() * cam.R;
+    c.T = c.R * (cam.R.transpose() * cam.T);
+    turned += score(c);
+    ++n;
+  }
+  return s0 > 1e-9 ? turned / n / s0 : -1;
+}
+
 // Section 5's matching: each reflectance corner searched by dfd around
 // itself in `rr`, the photo's channel re-projected into the grid by `cam`;
 // the pair is the corner's 3D point and the photo pixel `cam` gives the
@@ -942,6 +980,7 @@ void finish_from_camera(const Scan& scan, const cv::Mat& refl8, const cv::Mat& v
     rep.times.edge_refine_s = since(t0);
   }
   rep.camera = cam;
+  rep.edge_contrast = edge_contrast(scan, refl8, valid, photo_bgr, cam);
   rep.exported = to_opencv(cam);
   rep.median_edge_after_px = med;
   rep.mean_edge_after_px = agree.mean_capped;
@@ -974,7 +1013,13 @@ void finish_from_camera(const Scan& scan, const cv::Mat& refl8, const cv::Mat& v
   } else if (rep.rms_px > o.gate_max_rms_px) {
     rep.reason = "reprojection rms " + std::to_string(rep.rms_px) + " px above the gate of " +
                  std::to_string(o.gate_max_rms_px) + " px";
-  } else if (agree.mean_capped > o.gate_mean_edge_px) {
+  } else if (rep.edge_contrast >= 0 && rep.edge_contrast < o.gate_min_edge_contrast) {
+    rep.reason = "the camera is no better than itself turned by three cells (edge contrast " +
+                 std::to_string(rep.edge_contrast) + " < " +
+                 std::to_string(o.gate_min_edge_contrast) + "): a photo of another place?";
+  } else if (agree.mean_capped > o.gate_mean_edge_px &&
+             !(agree.mean_capped <= o.gate_mean_edge_sharp_px &&
+               rep.edge_contrast >= o.gate_sharp_edge_contrast)) {
     rep.reason = "mean edge distance " + std::to_string(agree.mean_capped) +
                  " px above the gate of " + std::to_string(o.gate_mean_edge_px) + " px";
   } else if (med > o.gate_median_edge_px) {

@@ -98,6 +98,14 @@ struct RegistrationOptions {
   double gate_min_coverage = 0.25;
   double gate_max_rms_px = 5.0;
   double gate_mean_edge_px = 0.85;  // capped mean edge distance (reflectance px)
+  // The edge contrast (RegistrationReport::edge_contrast) must reach this;
+  // a camera in a sharp minimum (contrast at least gate_sharp_edge_contrast)
+  // may have a capped mean edge distance up to gate_mean_edge_sharp_px: the
+  // grid-resolution edge measure depends on how much the scene's
+  // near-infrared and red edges agree, the contrast much less.
+  double gate_min_edge_contrast = 1.05;
+  double gate_sharp_edge_contrast = 1.6;
+  double gate_mean_edge_sharp_px = 1.25;
 };
 
 // Where the photo is expected in the reflectance image.
@@ -133,6 +141,9 @@ struct RegistrationReport {
   double median_edge_after_px = -1;   // with the final camera
   double mean_edge_after_px = -1;     // the same, mean capped at 5 px
   double inlier_coverage = 0;         // convex hull of the inliers / photo area
+  // The edge distance of the camera turned by three cells over its own
+  // (edge_contrast in registration.cpp): how sharp a minimum it sits in.
+  double edge_contrast = -1;
   double rms_px = 0;
   std::vector<IterationReport> iterations;
   struct {

@@ -66,6 +66,7 @@ TEST_F(Registration, FindsTheTrueCameraFromThePanAngle) {
     ASSERT_TRUE(rep.camera) << rep.reason;
     EXPECT_LT(median_error(st.scan, shot.truth, *rep.camera), 2.0) << "photo " << k;
     EXPECT_TRUE(rep.edge_refinement.run);
+    EXPECT_GT(rep.edge_contrast, 1.3) << "a right camera sits in a sharp minimum";
     // Better than the rescaling alone, and than the paper's 6.15 px.
     EXPECT_GE(rep.median_edge_after_px, 0);
     EXPECT_LT(rep.median_edge_after_px, 6.15);
