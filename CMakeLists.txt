@@ -25,6 +25,10 @@ option(SCANRIG_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSaniti
 option(SCANRIG_BUILD_TESTS "Build the tests" ON)
 option(SCANRIG_BUILD_BENCH "Build the benchmarks" ON)
 
+# The programs' --version.
+add_compile_definitions(SCANRIG_VERSION="${PROJECT_VERSION}")
+include(GNUInstallDirs)
+
 add_library(scanrig_warnings INTERFACE)
 target_compile_options(scanrig_warnings INTERFACE -Wall -Wextra -Wshadow -Wnon-virtual-dtor
                        $<$<BOOL:${SCANRIG_WERROR}>:-Werror>)
@@ -49,6 +53,29 @@ add_subdirectory(drivers)
 add_subdirectory(simulators)
 add_subdirectory(tools)
 add_subdirectory(daemon)
+
+# What the Debian packages carry (debian/, docs/deploy.md): the daemon, its
+# client and the offline tool with the unit, the udev rule and the default
+# configuration in package scanrig; the simulators in scanrig-sim.
+install(TARGETS scanrigd scanrigctl scanrig RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR}
+        COMPONENT scanrig)
+install(TARGETS scanrig-sim RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT sim)
+# Debian 12 keeps units and udev rules in /lib (systemd.pc and udev.pc say
+# so); under another prefix they go beside it.
+if(CMAKE_INSTALL_PREFIX STREQUAL "/usr")
+  set(SCANRIG_LIBDIR_ROOT /lib)
+else()
+  set(SCANRIG_LIBDIR_ROOT lib)
+endif()
+install(FILES systemd/scanrig.service DESTINATION ${SCANRIG_LIBDIR_ROOT}/systemd/system
+        COMPONENT scanrig)
+install(FILES systemd/60-scanrig-gpio.rules DESTINATION ${SCANRIG_LIBDIR_ROOT}/udev/rules.d
+        COMPONENT scanrig)
+install(FILES config/scanrig.toml DESTINATION ${CMAKE_INSTALL_FULL_SYSCONFDIR}/scanrig
+        COMPONENT scanrig)
+install(FILES README.md docs/architecture.md docs/config.md docs/daemon.md docs/deploy.md
+              docs/registration.md docs/texture.md
+        DESTINATION ${CMAKE_INSTALL_DOCDIR} COMPONENT scanrig)
 
 if(SCANRIG_BUILD_TESTS)
   enable_testing()

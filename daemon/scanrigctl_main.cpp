@@ -75,6 +75,7 @@ void print_status(const json& s, bool photos) {
 int main(int argc, char** argv) {
   CLI::App app{"scanrigctl: control and watch scanrigd"};
   app.require_subcommand(1);
+  app.set_version_flag("--version", "scanrigctl " SCANRIG_VERSION);
   std::string socket = "/run/scanrig/control.sock", config;
   bool as_json = false;
   int timeout_s = 20;

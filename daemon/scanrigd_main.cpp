@@ -20,6 +20,7 @@ int main(int argc, char** argv) {
   CLI::App app{
       "scanrigd: drives the scanner and the camera, takes a photo at each planned pan position, "
       "registers and blends the photos as the scan lines arrive (docs/daemon.md)"};
+  app.set_version_flag("--version", "scanrigd " SCANRIG_VERSION);
   scanrig::DaemonOptions o;
   o.config_path = "/etc/scanrig/scanrig.toml";
   app.add_option("-c,--config", o.config_path, "the rig's configuration (docs/config.md)")

@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
-# Installs the Debian 12 packages scanrig needs to build and test. Idempotent:
-# silent when everything is already there. Runs apt-get as root (or via sudo).
+# Installs the Debian 12 packages scanrig needs to build and test, and any
+# named as arguments (scripts/package.sh adds the packaging tools).
+# Idempotent: silent when everything is already there. Runs apt-get as root
+# (or via sudo).
 set -euo pipefail
 
 packages=(
@@ -8,6 +10,7 @@ packages=(
   libopencv-dev libeigen3-dev libspdlog-dev libserialport-dev libgpiod-dev
   linux-libc-dev libsystemd-dev libtomlplusplus-dev nlohmann-json3-dev libcli11-dev
   libgtest-dev libgmock-dev libbenchmark-dev libtinygltf-dev
+  "$@"
 )
 
 missing=()

@@ -28,6 +28,7 @@ int main(int argc, char** argv) {
   using namespace scanrig;
   CLI::App app{"scanrig-sim: simulated hardware and worlds for scanrig"};
   app.require_subcommand(1);
+  app.set_version_flag("--version", "scanrig-sim " SCANRIG_VERSION);
 
   auto* station =
       app.add_subcommand("station", "write a simulated station dataset with ground truth");

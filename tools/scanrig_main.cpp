@@ -9,6 +9,7 @@
 int main(int argc, char** argv) {
   CLI::App app{"scanrig: offline registration, texturing and inspection of rig data"};
   app.require_subcommand(1);
+  app.set_version_flag("--version", "scanrig " SCANRIG_VERSION);
   auto* info = app.add_subcommand("info", "print what a scan, photo, camera or rig file holds");
   std::string file;
   scanrig::InfoOptions info_opt;
