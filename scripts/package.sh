@@ -19,5 +19,5 @@ git ls-files -z | xargs -0 cp --parents -t "$out/src"
 rm -rf "$out/src"
 ls "$out"/*.deb
 # Errors fail the build; warnings are shown.
-lintian --fail-on error --no-tag-display-limit "$out"/*.changes | tee "$out/lintian.txt"
+lintian --fail-on error --tag-display-limit 0 "$out"/*.changes | tee "$out/lintian.txt"
 echo "package: $(ls "$out"/*.deb | wc -l) packages in $out (lintian: $out/lintian.txt)"
