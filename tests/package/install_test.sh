@@ -30,14 +30,21 @@ sim=$(ls "$pkg"/scanrig-sim_*.deb | grep -v dbgsym | head -1)
 [ -f "$deb" ] && [ -f "$sim" ] || fail "no scanrig and scanrig-sim packages in $pkg"
 version=$(dpkg-deb -f "$deb" Version)
 
+pids=()
 cleanup() {
-  pkill -f "$root/" 2>/dev/null || true
+  for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done
+  wait 2>/dev/null || true
   for m in proc dev/pts; do mountpoint -q "$root/$m" && umount -l "$root/$m" || true; done
 }
 trap cleanup EXIT
 in_root() {
   chroot "$root" /usr/bin/env -i PATH=/usr/sbin:/usr/bin:/sbin:/bin HOME=/root \
     DEBIAN_FRONTEND=noninteractive LC_ALL=C.UTF-8 "$@"
+}
+# For background jobs: the job's PID is then the program's (chroot and env exec).
+in_root_exec() {
+  exec chroot "$root" /usr/bin/env -i PATH=/usr/sbin:/usr/bin:/sbin:/bin HOME=/root \
+    LC_ALL=C.UTF-8 "$@"
 }
 
 say "a fresh minimal Debian 12 in $root"
@@ -122,11 +129,13 @@ socket = "$rig/control.sock"
 group = ""
 threads = 1
 TOML
-in_root scanrig-sim rig --config "$rig/scanrig.toml" --seed 3 --line-rate 200 --threads 1 \
+in_root_exec scanrig-sim rig --config "$rig/scanrig.toml" --seed 3 --line-rate 200 --threads 1 \
   >"$root$rig/rig.log" 2>&1 &
+pids+=($!)
 for _ in $(seq 600); do grep -q ready "$root$rig/rig.log" && break; sleep 0.1; done
 grep -q ready "$root$rig/rig.log" || { cat "$root$rig/rig.log"; fail "scanrig-sim rig did not come up"; }
-in_root scanrigd --config "$rig/scanrig.toml" >"$root$rig/scanrigd.log" 2>&1 &
+in_root_exec scanrigd --config "$rig/scanrig.toml" >"$root$rig/scanrigd.log" 2>&1 &
+pids+=($!)
 ctl() { in_root scanrigctl --config "$rig/scanrig.toml" "$@"; }
 for _ in $(seq 300); do ctl status >/dev/null 2>&1 && break; sleep 0.1; done
 ctl start --photos 2 >/dev/null || { cat "$root$rig/scanrigd.log"; fail "scanrigctl start"; }
@@ -143,10 +152,9 @@ done
 session=$(ls -d "$root"/var/lib/scanrig/*/ | head -1)
 [ -f "$session/scan.ptx" ] || fail "the session $session has no scan.ptx"
 [ -f "$session/result/texture.png" ] || fail "the session $session has no result/texture.png"
-pkill -f "$root/" 2>/dev/null || true
-pkill -f "scanrig-sim rig --config $rig" 2>/dev/null || true
-pkill -f "scanrigd --config $rig" 2>/dev/null || true
-sleep 1
+for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done
+wait 2>/dev/null || true
+pids=()
 say "   session $(basename "$session"): $(ls "$session" | tr '\n' ' ')"
 
 say "5. upgrade to N+1 with an edited configuration and a recorded session"
