@@ -6,9 +6,15 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="$(realpath -m "${1:-out/pkg}")"
+# OUTDIR is emptied first: only when it is new, empty or an earlier output.
+if [ -d "$out" ] && [ -n "$(ls -A "$out")" ] && [ ! -f "$out/build.log" ]; then
+  echo "package: $out is not empty and holds no earlier package build; give another OUTDIR" >&2
+  exit 2
+fi
 bash scripts/setup.sh debhelper dpkg-dev fakeroot help2man lintian
 rm -rf "$out"
 mkdir -p "$out/src"
+: >"$out/build.log"  # marks OUTDIR as this script's
 # The tracked files only: no build trees or outputs in the package's source.
 git ls-files -z | xargs -0 cp --parents -t "$out/src"
 (cd "$out/src" && dpkg-buildpackage -b -us -uc --jobs=auto >"$out/build.log" 2>&1) || {

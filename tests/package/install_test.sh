@@ -48,8 +48,13 @@ in_root_exec() {
 }
 
 say "a fresh minimal Debian 12 in $root"
+# WORKDIR is this test's own: emptied only when new, empty or an earlier run's.
+if [ -d "$work" ] && [ -n "$(ls -A "$work")" ] && [ ! -f "$work/.scanrig-install-test" ]; then
+  fail "$work is not empty and holds no earlier run of this test; give another WORKDIR"
+fi
 rm -rf "$root"
 mkdir -p "$work"
+touch "$work/.scanrig-install-test"
 if [ -n "${INSTALL_TEST_ROOT_FROM:-}" ]; then
   cp -a "$INSTALL_TEST_ROOT_FROM" "$root"  # a pristine debootstrap made earlier (development)
 else
