@@ -72,14 +72,30 @@ cv::Mat channel_of(const cv::Mat& bgr, int ch) {
 
 // The photo's channel warped into the reflectance grid by the planar transform.
 
-// Gradient magnitude scaled by its 95th percentile inside the mask, clamped to 1.
-cv::Mat gradient_image(const cv::Mat& img8, const cv::Mat& mask) {
-  cv::Mat f, gx, gy, mag;
+// Sobel derivatives of the image smoothed by a Gaussian of `sigma`, and
+// their magnitude (CV_32F).
+void smoothed_gradient(const cv::Mat& img8, double sigma, cv::Mat& gx, cv::Mat& gy, cv::Mat& mag) {
+  cv::Mat f;
   img8.convertTo(f, CV_32F);
-  cv::GaussianBlur(f, f, cv::Size(0, 0), 1.0);
+  cv::GaussianBlur(f, f, cv::Size(0, 0), sigma);
   cv::Sobel(f, gx, CV_32F, 1, 0);
   cv::Sobel(f, gy, CV_32F, 0, 1);
   cv::magnitude(gx, gy, mag);
+}
+
+// A CV_32F image at (x, y), bilinearly; the caller keeps (x, y) at least a
+// pixel inside the right and bottom borders.
+double bilinear(const cv::Mat& m, double x, double y) {
+  const int x0 = int(std::floor(x)), y0 = int(std::floor(y));
+  const double fx = x - x0, fy = y - y0;
+  return (1 - fy) * ((1 - fx) * m.at<float>(y0, x0) + fx * m.at<float>(y0, x0 + 1)) +
+         fy * ((1 - fx) * m.at<float>(y0 + 1, x0) + fx * m.at<float>(y0 + 1, x0 + 1));
+}
+
+// Gradient magnitude scaled by its 95th percentile inside the mask, clamped to 1.
+cv::Mat gradient_image(const cv::Mat& img8, const cv::Mat& mask) {
+  cv::Mat gx, gy, mag;
+  smoothed_gradient(img8, 1.0, gx, gy, mag);
   std::vector<float> v;
   for (int r = 0; r < mag.rows; r += 2)
     for (int c = 0; c < mag.cols; c += 2)
@@ -340,18 +356,12 @@ namespace {
 std::vector<Eigen::Vector3d> edge_points_3d(const Scan& scan, const cv::Mat& refl8,
                                             const cv::Mat& mask) {
   const cv::Mat er = auto_canny(refl8, 0.10, 0.5);
-  cv::Mat f, gx, gy, mag;
-  refl8.convertTo(f, CV_32F);
-  cv::GaussianBlur(f, f, cv::Size(0, 0), 1.2);
-  cv::Sobel(f, gx, CV_32F, 1, 0);
-  cv::Sobel(f, gy, CV_32F, 0, 1);
-  cv::magnitude(gx, gy, mag);
+  cv::Mat gx, gy, mag;
+  smoothed_gradient(refl8, 1.2, gx, gy, mag);
   auto at = [&](double x, double y) {
     const int x0 = int(std::floor(x)), y0 = int(std::floor(y));
     if (x0 < 0 || y0 < 0 || x0 + 1 >= mag.cols || y0 + 1 >= mag.rows) return -1.0;
-    const double fx = x - x0, fy = y - y0;
-    return (1 - fy) * ((1 - fx) * mag.at<float>(y0, x0) + fx * mag.at<float>(y0, x0 + 1)) +
-           fy * ((1 - fx) * mag.at<float>(y0 + 1, x0) + fx * mag.at<float>(y0 + 1, x0 + 1));
+    return bilinear(mag, x, y);
   };
   std::vector<Eigen::Vector3d> out;
   for (int r = 1; r + 1 < er.rows; ++r)
@@ -410,12 +420,7 @@ struct PhotoEdgeMap {
   double distance(const Eigen::Vector2d& photo_px, double cap) const {
     const double x = photo_px.x() * scale, y = photo_px.y() * scale;
     if (!(x >= 0 && y >= 0 && x < dist.cols - 1 && y < dist.rows - 1)) return cap;
-    const int x0 = int(x), y0 = int(y);
-    const double fx = x - x0, fy = y - y0;
-    const double v =
-        (1 - fy) * ((1 - fx) * dist.at<float>(y0, x0) + fx * dist.at<float>(y0, x0 + 1)) +
-        fy * ((1 - fx) * dist.at<float>(y0 + 1, x0) + fx * dist.at<float>(y0 + 1, x0 + 1));
-    return std::min(v / scale, cap);
+    return std::min(bilinear(dist, x, y) / scale, cap);
   }
 };
 
