@@ -5,7 +5,11 @@
 // over covered cells, in a band around seams and away from them), coverage,
 // occluded cells that took colour anyway, times and peak memory at the
 // paper's resolution next to its Table 1. Prints tables, writes JSON.
-// Usage: texture_bench [--stations N] [--photos K] [--cameras truth,registered] [--json FILE]
+// Usage: texture_bench [--stations N] [--first-station K] [--photos K]
+//                      [--cameras truth,registered] [--zbuffer on|off] [--json FILE]
+// TEXTURE_BENCH_DEBUG=1 lists the occluded cells that took colour;
+// TEXTURE_BENCH_PNG=PREFIX writes PREFIX<layer>.png per photo of the last
+// station: green seen, blue hidden and hidden, red hidden but in view.
 #include <fcntl.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
@@ -19,6 +23,7 @@
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -92,23 +97,47 @@ Score score(const Scan& scan, const cv::Mat& truth, const TextureResult& r) {
   return s;
 }
 
-// Seen cells that the true camera cannot see (something more than 15 cm
-// nearer on the ray): colour taken from an occluder. And the other way:
-// cells declared hidden that the true camera sees (nothing nearer by more
-// than 5 cm), colour lost to a too careful Z-buffer.
+// Seen cells that the true camera cannot see: colour taken from an
+// occluder. The surface point is the one the scanner's beam really hit
+// (the scan's point carries range noise, which no Z-buffer can know). It is
+// occluded when the camera's ray to it meets something more than 15 cm
+// nearer. `violations` counts those whose occlusion holds for the rays one
+// photo pixel to either side as well: the photo's pixel, and the sampling
+// kernel of a cell, straddle an occluder's edge that passes closer than
+// that, so its colour there is a mix whichever way the cell is decided.
+// `strict_violations` counts every seen cell whose centre ray to the scan's
+// (noisy) point is blocked; `violations` is the part of those.
+// And the other way: cells declared hidden that the true camera sees
+// (nothing nearer by more than 5 cm), colour lost to a too careful
+// Z-buffer.
 struct Visibility {
-  int violations = 0;    // seen but occluded
-  int false_hidden = 0;  // hidden but in view
-  int hidden = 0;        // all hidden cells with a return, inside the photo
+  int violations = 0;         // seen, and occluded beyond a pixel's doubt
+  int strict_violations = 0;  // seen, and the centre ray to the scan's point occluded
+  int false_hidden = 0;       // hidden but in view
+  int hidden = 0;             // all hidden cells with a return, inside the photo
 };
 
 Visibility check_visibility(const sim::Scene& scene, const Scan& scan, const TextureBuilder& b,
                             const std::vector<OpenCvCamera>& truth_of_layer) {
   Visibility v;
   const auto& layers = b.layers();
+  const bool debug = std::getenv("TEXTURE_BENCH_DEBUG") != nullptr;
   for (size_t i = 0; i < layers.size(); ++i) {
     const PhotoLayer& l = layers[i];
-    const Eigen::Vector3f centre = truth_of_layer[i].centre_laser().cast<float>();
+    const OpenCvCamera& cam = truth_of_layer[i];
+    const Eigen::Vector3f centre = cam.centre_laser().cast<float>();
+    const Eigen::Matrix3f laser_from_camera = cam.R.transpose().cast<float>();
+    // Is the camera's ray through pixel px blocked more than 15 cm before depth d?
+    auto blocked = [&](const Eigen::Vector2d& px, float d) {
+      const Eigen::Vector2d xn = cam.undistort_pixel(px);
+      const Eigen::Vector3f dir =
+          (laser_from_camera * Eigen::Vector3f(xn.x(), xn.y(), 1)).normalized();
+      const auto hit = scene.intersect(centre, dir);
+      return hit && hit->t < d - 0.15f;
+    };
+    cv::Mat3b dbg;
+    if (std::getenv("TEXTURE_BENCH_PNG"))
+      dbg = cv::Mat3b(l.box.height, l.box.width, cv::Vec3b(0, 0, 0));
     for (int y = 0; y < l.box.height; ++y)
       for (int x = 0; x < l.box.width; ++x) {
         const int r = l.box.y + y, c = l.box.x + x;
@@ -118,18 +147,83 @@ Visibility check_visibility(const sim::Scene& scene, const Scan& scan, const Tex
         const Eigen::Vector3f X(p[0], p[1], p[2]);
         const float d = (X - centre).norm();
         const auto hit = scene.intersect(centre, (X - centre) / d);
-        if (seen) {
-          if (hit && hit->t < d - 0.15f) {
-            ++v.violations;
-            if (std::getenv("TEXTURE_BENCH_DEBUG"))
-              std::fprintf(stderr, "violation layer %zu cell %d,%d range %.2f hidden by %.2f m\n",
-                           i, r, c, scan.range_m(r, c), d - hit->t);
-          }
-        } else {
+        if (!seen) {
           ++v.hidden;
           v.false_hidden += !hit || hit->t >= d - 0.05f;
+          if (!dbg.empty())
+            dbg(y, x) = (!hit || hit->t >= d - 0.05f) ? cv::Vec3b(0, 0, 255) : cv::Vec3b(255, 0, 0);
+          continue;
+        }
+        if (!dbg.empty()) dbg(y, x) = cv::Vec3b(0, 160, 0);
+        if (!hit || hit->t >= d - 0.15f) continue;
+        ++v.strict_violations;
+        const auto beam = scene.intersect(Eigen::Vector3f::Zero(), X.normalized());
+        const Eigen::Vector3f P = beam ? Eigen::Vector3f(beam->p) : X;
+        const auto px = cam.project(P.cast<double>());
+        if (!px) continue;
+        const float dp = (P - centre).norm();
+        bool all = true;
+        for (const Eigen::Vector2d& off :
+             {Eigen::Vector2d(0, 0), Eigen::Vector2d(1, 0), Eigen::Vector2d(-1, 0),
+              Eigen::Vector2d(0, 1), Eigen::Vector2d(0, -1)})
+          all = all && blocked(*px + off, dp);
+        v.violations += all;
+        if (debug)
+          std::fprintf(stderr, "occluded layer %zu cell %d,%d range %.2f hidden by %.2f m%s\n", i,
+                       r, c, scan.range_m(r, c), d - hit->t,
+                       all ? "" : " (within a pixel of the occluder's edge)");
+        if (debug) {
+          const Eigen::Vector3f q(hit->p);
+          const auto sh = scene.intersect(Eigen::Vector3f::Zero(), q.normalized());
+          std::fprintf(stderr, "  camera %.3f %.3f %.3f occluder pattern %d cos %.3f\n", centre.x(),
+                       centre.y(), centre.z(), int(scene.materials[hit->material].pattern),
+                       std::abs(hit->n.normalized().dot(Eigen::Vector3f(hit->p).normalized())));
+          for (int dr = -4; dr <= 4; ++dr) {
+            for (int dc = -4; dc <= 4; ++dc)
+              std::fprintf(stderr, " %6.2f",
+                           scan.valid(r + dr, c + dc) ? scan.range_m(r + dr, c + dc) : 0.f);
+            std::fprintf(stderr, "\n");
+          }
+          {
+            const Eigen::Vector3f qd = Eigen::Vector3f(hit->p).normalized();
+            int br = r, bc = c;
+            float best = 1e9f;
+            for (int rr = std::max(0, r - 30); rr < std::min(scan.rows, r + 30); ++rr)
+              for (int cc = std::max(0, c - 30); cc < std::min(scan.cols, c + 30); ++cc) {
+                const float az = scan.azimuth_rad(rr, cc), el = scan.elevation_rad(rr, cc);
+                const Eigen::Vector3f dd(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az),
+                                         std::sin(el));
+                const float e = (dd - qd).norm();
+                if (e < best) {
+                  best = e;
+                  br = rr;
+                  bc = cc;
+                }
+              }
+            std::fprintf(stderr, "  occluder's cell %d,%d:\n", br, bc);
+            static const Scan filled = fill_occluder_gaps(scan, 3);
+            for (int dr = -6; dr <= 6; ++dr) {
+              for (int dc = -4; dc <= 4; ++dc)
+                std::fprintf(stderr, " %6.2f", filled.valid(br + dr, bc + dc) ? filled.range_m(br + dr, bc + dc) : 0.f);
+              std::fprintf(stderr, "\n");
+            }
+            std::fprintf(stderr, "  original:\n");
+            for (int dr = -6; dr <= 6; ++dr) {
+              for (int dc = -4; dc <= 4; ++dc)
+                std::fprintf(stderr, " %6.2f",
+                             scan.valid(br + dr, bc + dc) ? scan.range_m(br + dr, bc + dc) : 0.f);
+              std::fprintf(stderr, "\n");
+            }
+          }
+          std::fprintf(stderr,
+                       "  occluder prim %d material %d at %.2f %.2f %.2f (range %.2f); scanner's "
+                       "ray there hits prim %d at %.2f\n",
+                       hit->prim, hit->material, q.x(), q.y(), q.z(), q.norm(), sh ? sh->prim : -1,
+                       sh ? sh->t : -1.f);
         }
       }
+    if (!dbg.empty())
+      cv::imwrite(std::string(std::getenv("TEXTURE_BENCH_PNG")) + std::to_string(i) + ".png", dbg);
   }
   return v;
 }
@@ -137,11 +231,16 @@ Visibility check_visibility(const sim::Scene& scene, const Scan& scan, const Tex
 }  // namespace
 
 int main(int argc, char** argv) {
-  int stations = 4, photos = 12;
+  int stations = 4, photos = 12, first_station = 0;
+  bool without_zbuffer = false;
   std::string cameras_arg = "truth,registered", json_path = "bench-texture.json";
   for (int i = 1; i + 1 < argc; i += 2) {
     if (!std::strcmp(argv[i], "--stations"))
       stations = std::max(1, std::atoi(argv[i + 1]));
+    else if (!std::strcmp(argv[i], "--zbuffer"))
+      without_zbuffer = !std::strcmp(argv[i + 1], "off");
+    else if (!std::strcmp(argv[i], "--first-station"))
+      first_station = std::max(0, std::atoi(argv[i + 1]));
     else if (!std::strcmp(argv[i], "--photos"))
       photos = std::max(1, std::atoi(argv[i + 1]));
     else if (!std::strcmp(argv[i], "--cameras"))
@@ -161,10 +260,11 @@ int main(int argc, char** argv) {
 
   std::map<std::string, std::vector<Score>> scores;  // "source/config"
   std::map<std::string, std::vector<double>> zbuf_s, reproj_s;
-  std::map<std::string, int> violations, false_hidden, hidden_cells, layers_used, photos_total;
+  std::map<std::string, int> violations, strict_violations, false_hidden, hidden_cells, layers_used,
+      photos_total;
   nlohmann::json per_station = nlohmann::json::array();
   nlohmann::json memory = nlohmann::json::array();
-  for (int k = 0; k < stations; ++k) {
+  for (int k = first_station; k < first_station + stations; ++k) {
     sim::StationOptions so;
     so.seed = 2000 + k;
     so.photos = photos;
@@ -174,6 +274,9 @@ int main(int argc, char** argv) {
     const sim::Scene scene = sim::make_world(so.scene, so.seed);
     for (const std::string& src : sources) {
       TextureOptions opt;
+      // --zbuffer off: every cell in a photo's frame takes its colour (the
+      // paper's Fig. 6a), to show what the occlusion counts catch.
+      if (without_zbuffer) opt.occlusion_tolerance_m = 1e9;
       TextureBuilder builder(st.scan, opt);
       std::vector<OpenCvCamera> truth_of_layer;
       for (int p = 0; p < photos; ++p) {
@@ -202,6 +305,7 @@ int main(int argc, char** argv) {
       const Visibility vis = check_visibility(scene, st.scan, builder, truth_of_layer);
       const int viol = vis.violations;
       violations[src] += viol;
+      strict_violations[src] += vis.strict_violations;
       false_hidden[src] += vis.false_hidden;
       hidden_cells[src] += vis.hidden;
       layers_used[src] += static_cast<int>(builder.layers().size());
@@ -210,6 +314,7 @@ int main(int argc, char** argv) {
                            {"cameras", src},
                            {"photos_used", builder.layers().size()},
                            {"occlusion_violations", viol},
+                           {"strict_occlusion_violations", vis.strict_violations},
                            {"false_hidden", vis.false_hidden},
                            {"hidden", vis.hidden}};
       for (const Config& c : configs) {
@@ -343,11 +448,12 @@ int main(int argc, char** argv) {
       "from the overlaps)\n\n");
   for (const std::string& src : sources)
     std::printf(
-        "%-10s photos textured %d of %d; seen cells the true camera cannot see "
-        "(occluded by > 15 cm): %d;\n%-10s cells declared hidden: %d, of which the true camera "
-        "sees (nothing nearer by 5 cm) %d\n",
-        src.c_str(), layers_used[src], photos_total[src], violations[src], "", hidden_cells[src],
-        false_hidden[src]);
+        "%-10s photos textured %d of %d; seen cells the true camera cannot see (occluded by "
+        "> 15 cm):\n%-10s   %d whose occluder also covers the rays 1 px to each side, %d in "
+        "all\n%-10s cells declared hidden: %d, of which the true camera sees (nothing nearer "
+        "by 5 cm) %d\n",
+        src.c_str(), layers_used[src], photos_total[src], "", violations[src],
+        strict_violations[src], "", hidden_cells[src], false_hidden[src]);
   if (!zbuf_s["truth"].empty())
     std::printf(
         "\nPer photo (median over stations): Z-buffer %.3f s, re-projection %.3f s "
@@ -369,6 +475,7 @@ int main(int argc, char** argv) {
     std::printf("(paper Table 1b: blending of 12 photos on a Pentium III 850 MHz)\n");
   }
   summary["occlusion_violations"] = violations;
+  summary["strict_occlusion_violations"] = strict_violations;
   summary["false_hidden"] = false_hidden;
   summary["hidden"] = hidden_cells;
   summary["memory"] = memory;

@@ -1,11 +1,13 @@
 #include "core/texture.hpp"
 
 #include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <limits>
 #include <mutex>
+#include <numbers>
 #include <opencv2/imgproc.hpp>
 
 #include "core/parallel.hpp"
@@ -413,6 +415,113 @@ std::vector<uint8_t> shadow_edges(const Scan& scan, const SurfaceOptions& option
   return out;
 }
 
+Scan fill_occluder_gaps(const Scan& scan, int radius) {
+  Scan out = scan;
+  out.xyz_m = scan.xyz_m.clone();
+  out.range_m = scan.range_m.clone();
+  out.valid = scan.valid.clone();
+  if (radius <= 0 || scan.rows == 0) return out;
+  const double span_per_cell = beam_spacing_rad(scan) * std::tan(85.0 * std::numbers::pi / 180);
+  parallel_for(scan.rows, 0, [&](int r) {
+    struct Near {
+      Eigen::Vector3d p;
+      float range;
+      int quadrant;
+    };
+    std::vector<Near> near;
+    for (int c = 0; c < scan.cols; ++c) {
+      if (scan.valid(r, c)) continue;
+      near.clear();
+      float rmin = kInf;
+      for (int dr = -radius; dr <= radius; ++dr)
+        for (int dc = -radius; dc <= radius; ++dc) {
+          const int rr = r + dr, cc = c + dc;
+          if (rr < 0 || cc < 0 || rr >= scan.rows || cc >= scan.cols || !scan.valid(rr, cc))
+            continue;
+          // Quadrants that together hold every other cell of the window.
+          const int q = dr < 0 && dc <= 0 ? 0 : dr <= 0 && dc > 0 ? 1 : dr > 0 && dc >= 0 ? 2 : 3;
+          const cv::Vec3f x = scan.xyz_m(rr, cc);
+          near.push_back({Eigen::Vector3d(x[0], x[1], x[2]), scan.range_m(rr, cc), q});
+          rmin = std::min(rmin, scan.range_m(rr, cc));
+        }
+      if (near.size() < 5) continue;
+      const double reach = rmin + 2 * radius * rmin * span_per_cell + 0.1;
+      Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+      int n = 0, quadrants = 0;
+      double rmax = 0;
+      for (const Near& q : near)
+        if (q.range <= reach) {
+          mean += q.p;
+          ++n;
+          quadrants |= 1 << q.quadrant;
+          rmax = std::max<double>(rmax, q.range);
+        }
+      if (n < 5 || quadrants != 0xF) continue;
+      mean /= n;
+      Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+      for (const Near& q : near)
+        if (q.range <= reach) cov += (q.p - mean) * (q.p - mean).transpose();
+      const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov / n);
+      if (std::sqrt(std::max(0.0, eig.eigenvalues()(0))) > 0.05 + 0.003 * rmin) continue;
+      const Eigen::Vector3d normal = eig.eigenvectors().col(0);
+      const double az = scan.azimuth_rad(r, c), el = scan.elevation_rad(r, c);
+      const Eigen::Vector3d d(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az),
+                              std::sin(el));
+      const double along = normal.dot(d);
+      if (std::abs(along) < 0.02) continue;
+      const double t = normal.dot(mean) / along;
+      if (!(t > rmin - 0.3 && t < rmax + 0.3)) continue;
+      const Eigen::Vector3d p = t * d;
+      out.xyz_m(r, c) = cv::Vec3f(float(p.x()), float(p.y()), float(p.z()));
+      out.range_m(r, c) = float(t);
+      out.valid(r, c) = 1;
+    }
+  });
+  // Runs of up to `radius` missing returns along a column or a row between
+  // two returns are taken for the nearer of the two, at its range, as far as
+  // the other's beam: where they are one surface that is within its step,
+  // and where they are a near and a far one, the near one's returns are the
+  // ones most often lost (grazing incidence at an eave, a dark edge). Taking
+  // the nearer one is the side that never lets a camera beside the scanner
+  // see through.
+  auto beam = [&](int r, int c) {
+    const double az = scan.azimuth_rad(r, c), el = scan.elevation_rad(r, c);
+    return Eigen::Vector3d(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az), std::sin(el));
+  };
+  const cv::Mat_<uint8_t> before = out.valid.clone();
+  const cv::Mat_<float> range = out.range_m.clone();
+  auto bridge = [&](int r0, int c0, int dr, int dc, int length) {
+    // Cells r0 + k dr, c0 + k dc for k = 1 .. length are missing; 0 and
+    // length + 1 hold returns.
+    const float a = range(r0, c0), b = range(r0 + (length + 1) * dr, c0 + (length + 1) * dc);
+    for (int k = 1; k <= length; ++k) {
+      const int r = r0 + k * dr, c = c0 + k * dc;
+      const double t = std::min(a, b);
+      if (out.valid(r, c) && out.range_m(r, c) <= t) continue;
+      const Eigen::Vector3d p = t * beam(r, c);
+      out.xyz_m(r, c) = cv::Vec3f(float(p.x()), float(p.y()), float(p.z()));
+      out.range_m(r, c) = float(t);
+      out.valid(r, c) = 1;
+    }
+  };
+  for (int pass = 0; pass < 2; ++pass) {
+    const int lines = pass == 0 ? scan.cols : scan.rows, len = pass == 0 ? scan.rows : scan.cols;
+    for (int i = 0; i < lines; ++i) {
+      int last = -1;  // index of the previous return along the line
+      for (int j = 0; j < len; ++j) {
+        const int r = pass == 0 ? j : i, c = pass == 0 ? i : j;
+        if (!before(r, c)) continue;
+        const int gap = j - last - 1;
+        if (last >= 0 && gap > 0 && gap <= radius)
+          bridge(pass == 0 ? last : i, pass == 0 ? i : last, pass == 0 ? 1 : 0, pass == 0 ? 0 : 1,
+                 gap);
+        last = j;
+      }
+    }
+  }
+  return out;
+}
+
 cv::Mat_<float> surface_zbuffer(const Scan& scan, const std::vector<std::array<int, 3>>& triangles,
                                 const std::vector<float>& outline,
                                 const std::vector<uint8_t>& shadow, const OpenCvCamera& camera,
@@ -437,9 +546,16 @@ TextureBuilder::TextureBuilder(const Scan& scan, const TextureOptions& options)
   SurfaceOptions all;
   all.max_incidence_deg = 0;
   all.noise_margin_m = 1e30;
-  occluders_ = triangulate_grid(scan, all);
-  outline_ = surface_outline(scan, options_.surface);
-  shadow_ = shadow_edges(scan, options_.shadow, options_.shadow_bend_rel, options_.shadow_bend_m);
+  occluder_scan_ = fill_occluder_gaps(scan, options_.occluder_fill_cells);
+  occluders_ = triangulate_grid(occluder_scan_, all);
+  // Outlines of the filled surfaces, and of the returns beside the holes
+  // that were filled: what is filled is a guess, and the returns there keep
+  // their discs.
+  outline_ = surface_outline(occluder_scan_, options_.surface);
+  const std::vector<float> holes = surface_outline(scan, options_.surface);
+  for (size_t i = 0; i < outline_.size(); ++i) outline_[i] = std::max(outline_[i], holes[i]);
+  shadow_ = shadow_edges(occluder_scan_, options_.shadow, options_.shadow_bend_rel,
+                         options_.shadow_bend_m);
   beam_spacing_ = beam_spacing_rad(scan);
   times_.grid_s = since(t0);
 }
@@ -479,7 +595,8 @@ Result<void> TextureBuilder::add_photo(const std::string& name, const cv::Mat& b
   zo.depth_step_rel = float(options_.occlusion_tolerance_rel);
   zo.depth_step_m = float(options_.occlusion_tolerance_m);
   zo.shadow_depth_m = float(options_.shadow_depth_m);
-  const cv::Mat_<float> zb = surface_zbuffer(scan_, occluders_, outline_, shadow_, camera, zo);
+  const cv::Mat_<float> zb =
+      surface_zbuffer(occluder_scan_, occluders_, outline_, shadow_, camera, zo);
   times_.zbuffer_s += since(t0);
 
   t0 = Clock::now();

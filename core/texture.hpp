@@ -40,6 +40,12 @@ struct TextureOptions {
   // How much the range must bend at a shadow edge: about 2.5 sigma of the
   // second difference of 25 mm range noise, plus a share of the range.
   double shadow_bend_rel = 0.005, shadow_bend_m = 0.12;
+  // Missing returns enclosed on all four sides, within this many cells, by
+  // returns that fit one plane are taken for that plane in the Z-buffer
+  // (fill_occluder_gaps): a roof or an eave seen at grazing incidence, whose
+  // returns the scanner mostly lost, still hides what lies behind it from a
+  // camera beside the scanner. 0: off.
+  int occluder_fill_cells = 3;
   // A cell is seen by the camera unless the Z-buffer holds a surface nearer
   // than the cell's own depth by more than this.
   double occlusion_tolerance_rel = 0.005;
@@ -129,6 +135,7 @@ class TextureBuilder {
  private:
   const Scan& scan_;
   TextureOptions options_;
+  Scan occluder_scan_;  // scan_ with enclosed gaps filled (fill_occluder_gaps): the Z-buffer's
   TextureGrid grid_;
   std::vector<std::array<int, 3>> triangles_;  // the surface: mesh, zoom
   std::vector<std::array<int, 3>> occluders_;  // with depth jumps: the Z-buffer
@@ -181,6 +188,18 @@ cv::Mat_<float> surface_zbuffer(const Scan& scan, const std::vector<std::array<i
 // obliquely has steady steps; an occluding edge does not).
 std::vector<uint8_t> shadow_edges(const Scan& scan, const SurfaceOptions& options, double bend_rel,
                                   double bend_m);
+
+// The scan as the Z-buffer sees it, with the gaps of missing returns that
+// an occluder's lost returns may have left filled:
+// - each missing return whose (2 radius + 1) square window holds, in each
+//   of its four quadrants, returns of the nearest surface there (ranges
+//   within what a surface at 85 degrees' incidence spans over the window)
+//   that fit one plane (rms within 5 cm + 0.3 % of the range) gets that
+//   plane's point on its beam;
+// - then runs of up to `radius` missing returns along a row or a column
+//   between two returns get the nearer one's range.
+// Returns are kept as they are; only xyz_m, range_m and valid are copies.
+Scan fill_occluder_gaps(const Scan& scan, int radius);
 
 Photometric estimate_photometric(const std::vector<PhotoLayer>& layers, bool exposure,
                                  bool vignetting);

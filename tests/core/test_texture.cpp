@@ -161,7 +161,15 @@ TEST(Texture, ZBufferKeepsOccludersColourOffWhatTheyHide) {
 // that some columns have a cell in that band. Those cells must not take
 // the ledge's colour. (Here the mesh and the outline already hide them; the
 // farmhouse cases that needed the shadow edges are in bench/texture.)
-TEST(Texture, ZBufferHidesWhatALedgeCoversFromACameraAboveTheScanner) {
+struct LedgeCount {
+  int wrong = 0, hidden = 0, visible = 0, visible_seen = 0;
+};
+
+// The ledge scene below, textured from the camera above; a share of the
+// ledge's returns lost (`ledge_dropout`, as at grazing incidence or on dark
+// paint). Counts the wall cells the camera cannot see that took colour
+// (`wrong`), against the truth by ray casting.
+LedgeCount ledge_case(double ledge_dropout, const TextureOptions& options) {
   const int rows = 40, cols = 20;
   const double spacing = 0.0031;  // rad, 333 deg over 1850 lines
   const double x_wall = 10, x_ledge = 9.75, z_lo = -0.62, z_hi = -0.50;
@@ -181,7 +189,8 @@ TEST(Texture, ZBufferHidesWhatALedgeCoversFromACameraAboveTheScanner) {
   Scan s = Scan::allocate(rows, cols);
   std::mt19937 g(7);
   std::normal_distribution<double> noise(0, 0.025);  // the LMS-Z210's range noise
-  cv::Mat_<cv::Vec3d> truth(rows, cols);             // the surface without the noise
+  std::uniform_real_distribution<double> u01(0, 1);
+  cv::Mat_<cv::Vec3d> truth(rows, cols);  // the surface without the noise
   for (int r = 0; r < rows; ++r)
     for (int c = 0; c < cols; ++c) {
       const double az = spacing * (cols / 2 - c), el = -0.01 - spacing * r;
@@ -189,9 +198,12 @@ TEST(Texture, ZBufferHidesWhatALedgeCoversFromACameraAboveTheScanner) {
       s.elevation_rad(r, c) = float(el);
       const Eigen::Vector3d d(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az),
                               std::sin(el));
-      const Eigen::Vector3d q = d * hit(Eigen::Vector3d::Zero(), d);
+      const double t0 = hit(Eigen::Vector3d::Zero(), d);
+      const Eigen::Vector3d q = d * t0;
       truth(r, c) = cv::Vec3d(q.x(), q.y(), q.z());
-      const double t = hit(Eigen::Vector3d::Zero(), d) + noise(g);
+      const double t = t0 + noise(g);
+      const bool ledge = q.x() < x_wall - 0.01;
+      if (u01(g) < (ledge ? ledge_dropout : 0.0)) continue;
       const Eigen::Vector3d p = d * t;
       s.xyz_m(r, c) = cv::Vec3f(float(p.x()), float(p.y()), float(p.z()));
       s.range_m(r, c) = float(t);
@@ -206,34 +218,57 @@ TEST(Texture, ZBufferHidesWhatALedgeCoversFromACameraAboveTheScanner) {
   cam.R << 0, -1, 0, 0, 0, -1, 1, 0, 0;  // looking along +x, image y down
   const Eigen::Vector3d centre(0, 0, 0.5);
   cam.t = -cam.R * centre;
-  struct Count {
-    int wrong = 0, hidden = 0, visible = 0, visible_seen = 0;
-  };
-  auto run = [&](const TextureOptions& o) {
-    TextureBuilder b(s, o);
-    EXPECT_TRUE(
-        b.add_photo("above", cv::Mat(cam.height, cam.width, CV_8UC3, cv::Scalar::all(128)), cam));
-    Count n;
-    if (b.layers().size() != 1) return n;
-    const PhotoLayer& l = b.layers()[0];
-    for (int y = 0; y < l.box.height; ++y)
-      for (int x = 0; x < l.box.width; ++x) {
-        if (!l.inside(y, x)) continue;
-        const cv::Vec3d v = truth(l.box.y + y, l.box.x + x);
-        const Eigen::Vector3d X(v[0], v[1], v[2]);
-        const double d = (X - centre).norm();
-        const bool covered = hit(centre, (X - centre) / d) < d - 0.05;
-        n.hidden += covered;
-        n.visible += !covered;
-        n.visible_seen += !covered && l.seen(y, x);
-        n.wrong += covered && l.seen(y, x);
-      }
-    return n;
-  };
-  const Count n = run({});
+  TextureBuilder b(s, options);
+  EXPECT_TRUE(
+      b.add_photo("above", cv::Mat(cam.height, cam.width, CV_8UC3, cv::Scalar::all(128)), cam));
+  LedgeCount n;
+  if (b.layers().size() != 1) return n;
+  const PhotoLayer& l = b.layers()[0];
+  for (int y = 0; y < l.box.height; ++y)
+    for (int x = 0; x < l.box.width; ++x) {
+      if (!l.inside(y, x)) continue;
+      const cv::Vec3d v = truth(l.box.y + y, l.box.x + x);
+      const Eigen::Vector3d X(v[0], v[1], v[2]);
+      const double d = (X - centre).norm();
+      const bool covered = hit(centre, (X - centre) / d) < d - 0.05;
+      n.hidden += covered;
+      n.visible += !covered;
+      n.visible_seen += !covered && l.seen(y, x);
+      n.wrong += covered && l.seen(y, x);
+    }
+  return n;
+}
+
+// A wall 10 m away with a ledge 0.25 m proud of it, scanned at the
+// LMS-Z210's beam spacing, and a camera 0.5 m above the scanner: the step
+// is within what one oblique surface could make (the mesh joins it), yet
+// the camera looks under the ledge at wall the scanner saw, a band about
+// 0.5 x 0.25 / 10 m tall. The ledge's underside slopes along the wall so
+// that some columns have a cell in that band. Those cells must not take
+// the ledge's colour. (Here the mesh and the outline already hide them; the
+// farmhouse cases that needed the shadow edges are in bench/texture.)
+TEST(Texture, ZBufferHidesWhatALedgeCoversFromACameraAboveTheScanner) {
+  const LedgeCount n = ledge_case(0, {});
   EXPECT_GT(n.hidden, 4) << "the camera must look under the ledge for this test to mean anything";
   EXPECT_EQ(n.wrong, 0) << "of " << n.hidden << " wall cells under the ledge";
   EXPECT_GT(n.visible_seen, n.visible * 9 / 10);
+}
+
+// The same ledge with 60 % of its returns lost: the gaps between the ones
+// left are taken for the ledge (fill_occluder_gaps), so it still hides the
+// wall beneath it. Without that the camera sees through the holes.
+TEST(Texture, ALedgeThatLostMostOfItsReturnsStillHidesTheWallBeneathIt) {
+  TextureOptions unfilled;
+  unfilled.occluder_fill_cells = 0;
+  const LedgeCount without = ledge_case(0.6, unfilled);
+  EXPECT_GE(without.wrong, 3) << "the holes must let the camera through for this test to mean "
+                                 "anything";
+  const LedgeCount n = ledge_case(0.6, {});
+  // One cell may remain: where the lost returns ran down to the ledge's
+  // bottom edge, the filled ledge ends at the last beam and not at the true
+  // edge, up to a cell lower (4 of the 8 cells without the filling).
+  EXPECT_LE(n.wrong, 1) << "of " << n.hidden << " wall cells under the ledge";
+  EXPECT_GT(n.visible_seen, n.visible * 85 / 100) << n.visible_seen << " of " << n.visible;
 }
 
 double mae_covered(const Scan& scan, const cv::Mat& truth, const TextureResult& r,
