@@ -7,9 +7,6 @@
 // per second against the instrument's). Prints a table and writes JSON.
 //
 // Usage: rig_bench [--line-rate HZ] [--photos K] [--seed N] [--json FILE]
-#include <netinet/in.h>
-#include <sys/socket.h>
-#include <unistd.h>
 
 #include <algorithm>
 #include <chrono>
@@ -29,18 +26,6 @@ namespace {
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
 namespace fs = std::filesystem;
-
-int free_port() {
-  const int s = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in a{};
-  a.sin_family = AF_INET;
-  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  ::bind(s, reinterpret_cast<sockaddr*>(&a), sizeof a);
-  socklen_t n = sizeof a;
-  ::getsockname(s, reinterpret_cast<sockaddr*>(&a), &n);
-  ::close(s);
-  return ntohs(a.sin_port);
-}
 
 double pct(std::vector<double> v, double q) {
   if (v.empty()) return -1;
@@ -66,7 +51,8 @@ int main(int argc, char** argv) {
   fs::create_directories(dir);
   const std::string config = (dir / "scanrig.toml").string();
   std::ofstream(config) << "[mount]\noffset_m = [0.04, 0.0, 0.26]\n"
-                        << "[link]\naddress = \"127.0.0.1:" << free_port() << "\"\n"
+                        << "[link]\naddress = \"127.0.0.1:" << scanrig::sim::free_loopback_port()
+                        << "\"\n"
                         << "[camera_device]\ndevice = \"sim:" << dir.string()
                         << "/dev.sock\"\ntrigger = \"gpio\"\n"
                         << "[gpio]\nchip = \"sim:" << dir.string()

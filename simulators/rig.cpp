@@ -1,5 +1,9 @@
 #include "simulators/rig.hpp"
 
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -172,6 +176,19 @@ int run_rig(const RigSimOptions& o, const std::atomic<bool>& stop) {
   std::printf("simulated rig stopped: %d lines sent, %u frames made\n", scanner.lines_sent(),
               camera.frames_made());
   return 0;
+}
+
+int free_loopback_port() {
+  const int s = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+  if (s < 0) return 0;
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  socklen_t n = sizeof a;
+  const bool ok = ::bind(s, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0 &&
+                  ::getsockname(s, reinterpret_cast<sockaddr*>(&a), &n) == 0;
+  ::close(s);
+  return ok ? ntohs(a.sin_port) : 0;
 }
 
 }  // namespace scanrig::sim

@@ -34,4 +34,9 @@ struct RigSimOptions {
 // process exit code (2: the configuration cannot be served).
 int run_rig(const RigSimOptions& options, const std::atomic<bool>& stop);
 
+// A TCP port on 127.0.0.1 that nothing listens on at the moment, for a
+// simulated rig's scanner address in tests and benchmarks; 0 if the system
+// gives none. (Another process may take it before the rig binds it.)
+int free_loopback_port();
+
 }  // namespace scanrig::sim

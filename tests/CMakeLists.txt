@@ -88,7 +88,7 @@ set_tests_properties(Systemd.UnitVerifiesCleanAndRatesAtMost2 PROPERTIES
 # scanrigd in its own process against scanrig-sim rig.
 scanrig_test(scanrigd_tests LABEL functional
   SOURCES daemon/test_scanrigd.cpp
-  LIBS scanrig_daemon)
+  LIBS scanrig_daemon scanrig_sim)
 target_compile_definitions(scanrigd_tests PRIVATE
   SCANRIGD_BIN="$<TARGET_FILE:scanrigd>" SCANRIG_SIM_BIN="$<TARGET_FILE:scanrig-sim>")
 add_dependencies(scanrigd_tests scanrigd scanrig-sim)

@@ -6,7 +6,6 @@
 // registered cameras are checked against it.
 #include <fcntl.h>
 #include <gtest/gtest.h>
-#include <netinet/in.h>
 #include <signal.h>
 #include <sys/socket.h>
 #include <sys/un.h>
@@ -23,6 +22,7 @@
 #include "core/camera_io.hpp"
 #include "core/ptx.hpp"
 #include "daemon/control.hpp"
+#include "simulators/rig.hpp"
 
 namespace scanrig {
 namespace {
@@ -88,18 +88,6 @@ std::string slurp(const std::string& path) {
   std::stringstream s;
   s << f.rdbuf();
   return s.str();
-}
-
-int free_tcp_port() {
-  const int s = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in a{};
-  a.sin_family = AF_INET;
-  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  ::bind(s, reinterpret_cast<sockaddr*>(&a), sizeof a);
-  socklen_t n = sizeof a;
-  ::getsockname(s, reinterpret_cast<sockaddr*>(&a), &n);
-  ::close(s);
-  return ntohs(a.sin_port);
 }
 
 // A rig at reduced resolution (the paper's angular resolution, half the
@@ -228,7 +216,7 @@ class Rig : public ::testing::Test {
 
   bool paper_ = false;
   std::string dir_, config_;
-  int port_ = free_tcp_port();
+  int port_ = sim::free_loopback_port();
   Child rig_, daemon_;
 };
 
