@@ -85,8 +85,11 @@ class V4l2Camera final : public Camera {
     const auto asked = Clock::now();
     const auto deadline = asked + timeout;
     if (auto r = ensure_open(); !r) return std::unexpected(r.error());
-    // Frames already waiting were exposed before the request: hand them back.
-    for (;;) {
+    // Frames already waiting were exposed before the request: hand them
+    // back. At most one round of the buffers: a device that fills them as
+    // fast as they are handed back (or a host too slow for its frame rate)
+    // must not keep us here.
+    for (size_t i = 0; i <= maps_.size(); ++i) {
       auto t = take(nullptr);
       if (!t) return std::unexpected(t.error());
       if (*t == Took::kNone) break;
@@ -95,6 +98,9 @@ class V4l2Camera final : public Camera {
       auto f = wait_frame(deadline, timeout);
       if (!f) return f;
       if (f->exposed >= asked - milliseconds(1)) return f;
+      if (Clock::now() >= deadline)
+        return fail(ErrorCode::kIo, describe() + ": no frame exposed after the request within " +
+                                        std::to_string(timeout.count()) + " ms");
     }
   }
 
@@ -338,7 +344,13 @@ class V4l2Camera final : public Camera {
         timeouts_in_row_ = 0;
         return f;
       }
-      if (*t == Took::kDamaged) continue;
+      if (*t == Took::kDamaged) {
+        // Damaged frames count against the deadline like silence does.
+        if (Clock::now() >= deadline)
+          return fail(ErrorCode::kIo, describe() + ": only damaged frames within " +
+                                          std::to_string(timeout.count()) + " ms");
+        continue;
+      }
       pollfd p{fd_, POLLIN, 0};
       const int r = sys_.poll(&p, 1, remaining_ms(deadline));
       if (r < 0 && errno == EINTR) continue;

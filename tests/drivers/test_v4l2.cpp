@@ -8,6 +8,7 @@
 #include <sys/mman.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <filesystem>
 #include <opencv2/imgproc.hpp>
 #include <thread>
@@ -97,6 +98,31 @@ TEST(V4l2Sim, CaptureGivesAFrameExposedAfterTheRequest) {
   EXPECT_GE(frame->exposed, asked - 1ms);
   EXPECT_LT(frame->exposed - asked, 200ms);
   EXPECT_LT(mean_abs_diff(frame->bgr, pattern(100)), 3.0) << "a stale view from before the turn";
+}
+
+// A host too slow for its camera's frame rate (here every frame costs the
+// device 45 ms at 30 fps; an emulated or loaded head): there is always a
+// frame waiting, and handing back the stale ones must still end. capture()
+// keeps to its timeout, with a frame or an error. (The hook stops being
+// slow after 150 frames, so a capture that never ends shows as a slow one.)
+TEST(V4l2Sim, ACameraFasterThanItsHostCannotHoldCaptureBeyondItsTimeout) {
+  sim::V4l2SimDevice dev(pattern, small_device(30));
+  std::atomic<int> frames{0};
+  dev.on_frame([&](uint32_t, double) {
+    if (++frames < 150) std::this_thread::sleep_for(45ms);
+  });
+  auto cam = make_v4l2_camera("/dev/video-sim0", dev);
+  ASSERT_TRUE(cam->open({640, 480, PixelFormat::kMjpeg}));
+  std::this_thread::sleep_for(200ms);
+  const auto t0 = Clock::now();
+  auto frame = cam->capture(500ms);
+  const auto took = Clock::now() - t0;
+  EXPECT_LT(took, 2s) << "capture(500 ms) took "
+                      << std::chrono::duration_cast<std::chrono::milliseconds>(took).count()
+                      << " ms";
+  if (frame) {
+    EXPECT_GE(frame->exposed, t0 - 1ms);
+  }
 }
 
 TEST(V4l2Sim, ExposureAndGainAreAppliedClampedAndVisible) {
