@@ -204,7 +204,9 @@ Visibility check_visibility(const sim::Scene& scene, const Scan& scan, const Tex
             static const Scan filled = fill_occluder_gaps(scan, 3);
             for (int dr = -6; dr <= 6; ++dr) {
               for (int dc = -4; dc <= 4; ++dc)
-                std::fprintf(stderr, " %6.2f", filled.valid(br + dr, bc + dc) ? filled.range_m(br + dr, bc + dc) : 0.f);
+                std::fprintf(
+                    stderr, " %6.2f",
+                    filled.valid(br + dr, bc + dc) ? filled.range_m(br + dr, bc + dc) : 0.f);
               std::fprintf(stderr, "\n");
             }
             std::fprintf(stderr, "  original:\n");
@@ -259,7 +261,7 @@ int main(int argc, char** argv) {
     for (bool comp : {false, true}) configs.push_back({m, comp});
 
   std::map<std::string, std::vector<Score>> scores;  // "source/config"
-  std::map<std::string, std::vector<double>> zbuf_s, reproj_s;
+  std::map<std::string, std::vector<double>> zbuf_s, reproj_s, grid_s, fill_s;
   std::map<std::string, int> violations, strict_violations, false_hidden, hidden_cells, layers_used,
       photos_total;
   nlohmann::json per_station = nlohmann::json::array();
@@ -340,6 +342,11 @@ int main(int argc, char** argv) {
         const TextureResult all = compose_texture(builder.grid(), {}, {}, opt, builder.times());
         zbuf_s[src].push_back(all.times.zbuffer_s / photos);
         reproj_s[src].push_back(all.times.reprojection_s / photos);
+        grid_s[src].push_back(all.times.grid_s);
+        const auto t0 = std::chrono::steady_clock::now();
+        const Scan filled = fill_occluder_gaps(st.scan, opt.occluder_fill_cells);
+        fill_s[src].push_back(
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
       }
       if (k == 0 && src == "truth") {
         // Peak memory and time of `scanrig texture` on this station with its
@@ -457,8 +464,10 @@ int main(int argc, char** argv) {
   if (!zbuf_s["truth"].empty())
     std::printf(
         "\nPer photo (median over stations): Z-buffer %.3f s, re-projection %.3f s "
-        "(paper Table 1a: 9 s and 5 s)\n",
-        pct(zbuf_s["truth"], 0.5), pct(reproj_s["truth"], 0.5));
+        "(paper Table 1a: 9 s and 5 s);\nonce per scan: grid, meshes, outlines and filled gaps "
+        "%.3f s, of which the filled gaps %.3f s\n",
+        pct(zbuf_s["truth"], 0.5), pct(reproj_s["truth"], 0.5), pct(grid_s["truth"], 0.5),
+        pct(fill_s["truth"], 0.5));
   if (!memory.empty()) {
     std::printf(
         "\n`scanrig texture`, 12 photos of station 2000, true cameras (the whole command: "
