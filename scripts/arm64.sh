@@ -25,7 +25,7 @@ fi
 sudo=""
 [ "$(id -u)" = 0 ] || sudo=sudo
 
-bash scripts/setup.sh crossbuild-essential-arm64 qemu-user-static mmdebstrap symlinks \
+bash scripts/setup.sh crossbuild-essential-arm64 qemu-user-static mmdebstrap \
   debhelper dpkg-dev fakeroot help2man lintian
 
 # The target's build dependencies: the libraries of debian/control and
@@ -53,8 +53,11 @@ if [ ! -f "$sysroot/.scanrig-packages" ] || [ "$(cat "$sysroot/.scanrig-packages
   # nodes without a devpts behind them) would stand in for the host's.
   $sudo rm -rf "$sysroot/dev"
   # Links such as usr/lib/aarch64-linux-gnu/libz.so -> /lib/... would
-  # point into the host: make them relative to the sysroot.
-  $sudo symlinks -cr "$sysroot" >/dev/null
+  # point into the host: make them relative, inside the sysroot.
+  while IFS= read -r -d '' link; do
+    target="$(readlink "$link")"
+    $sudo ln -sfn "$(realpath -m --relative-to="$(dirname "$link")" "$sysroot$target")" "$link"
+  done < <(find "$sysroot" -type l -lname '/*' -print0)
   # The reference BLAS and LAPACK are found through alternatives that their
   # maintainer scripts would have made (OpenCV links them).
   lib="$sysroot/usr/lib/aarch64-linux-gnu"
