@@ -111,17 +111,20 @@ int main(int argc, char** argv) {
   d.join();
   rig.join();
 
-  std::vector<double> latency, reg;
+  std::vector<double> latency, reg, preview;
   int registered = 0;
-  std::printf("photo  pan deg  state       edge px  inliers  register s  preview latency s\n");
+  std::printf(
+      "photo  pan deg  state       edge px  inliers  register s  preview s  preview latency s\n");
   for (const json& p : s["photos"]) {
     const bool r = p.value("state", "") == "registered";
     registered += r;
     if (p.contains("register_s")) reg.push_back(p["register_s"]);
     if (p.contains("preview_latency_s")) latency.push_back(p["preview_latency_s"]);
-    std::printf("%5d  %7.2f  %-10s  %7.2f  %7d  %10.2f  %17s\n", p.value("index", 0),
+    if (p.contains("preview_s")) preview.push_back(p["preview_s"]);
+    std::printf("%5d  %7.2f  %-10s  %7.2f  %7d  %10.2f  %9.2f  %17s\n", p.value("index", 0),
                 p.value("pan_deg", 0.0), p.value("state", "?").c_str(),
                 p.value("median_edge_px", -1.0), p.value("inliers", 0), p.value("register_s", 0.0),
+                p.value("preview_s", 0.0),
                 p.contains("preview_latency_s")
                     ? std::to_string(p["preview_latency_s"].get<double>()).substr(0, 5).c_str()
                     : "-");
@@ -131,9 +134,9 @@ int main(int argc, char** argv) {
   std::printf("\nlines %d of %d in %.1f s: %.2f lines/s stored (instrument %.1f lines/s)\n",
               last_lines, columns, scan_s, last_lines / scan_s, rate);
   std::printf(
-      "registered %d of %zu; register s median %.2f; preview latency s median %.2f, max "
-      "%.2f (target 1.5); result %.1f s after the scan ended\n",
-      registered, s["photos"].size(), pct(reg, 0.5), pct(latency, 0.5),
+      "registered %d of %zu; register s median %.2f; preview s median %.2f; preview latency s "
+      "median %.2f, max %.2f (target 1.5); result %.1f s after the scan ended\n",
+      registered, s["photos"].size(), pct(reg, 0.5), pct(preview, 0.5), pct(latency, 0.5),
       latency.empty() ? -1 : *std::max_element(latency.begin(), latency.end()), total_s - scan_s);
   std::ofstream(json_path) << json{{"line_rate_hz", rate},
                                    {"lines", last_lines},
@@ -142,6 +145,7 @@ int main(int argc, char** argv) {
                                    {"total_s", total_s},
                                    {"registered", registered},
                                    {"register_s_median", pct(reg, 0.5)},
+                                   {"preview_s_median", pct(preview, 0.5)},
                                    {"preview_latency_s_median", pct(latency, 0.5)},
                                    {"preview_latency_s", latency},
                                    {"status", s}}

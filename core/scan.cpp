@@ -20,6 +20,22 @@ Scan Scan::allocate(int rows, int cols) {
   return s;
 }
 
+Scan Scan::columns(int first, int count) const {
+  first = std::clamp(first, 0, cols);
+  count = std::clamp(count, 0, cols - first);
+  Scan s = *this;
+  s.cols = count;
+  const cv::Range cr(first, first + count), rr(0, rows);
+  s.xyz_m = xyz_m(rr, cr).clone();
+  s.range_m = range_m(rr, cr).clone();
+  s.reflectance = reflectance(rr, cr).clone();
+  s.valid = valid(rr, cr).clone();
+  s.azimuth_rad = azimuth_rad(rr, cr).clone();
+  s.elevation_rad = elevation_rad(rr, cr).clone();
+  if (rgb) s.rgb = (*rgb)(rr, cr).clone();
+  return s;
+}
+
 int Scan::valid_count() const { return valid.empty() ? 0 : cv::countNonZero(valid); }
 
 cv::Mat Scan::reflectance_image() const {

@@ -35,6 +35,9 @@ struct Scan {
   // Fill azimuth/elevation of no-return cells from the grid's structure
   // (column median azimuth, row median elevation, interpolated over gaps).
   void fill_beam_angles();
+  // Columns [first, first + count) as a scan of their own (copies; the
+  // header is kept).
+  Scan columns(int first, int count) const;
 };
 
 }  // namespace scanrig

@@ -560,6 +560,38 @@ TextureBuilder::TextureBuilder(const Scan& scan, const TextureOptions& options)
   times_.grid_s = since(t0);
 }
 
+namespace {
+
+// A cell's beam direction 100 m away: where a photo sees past the scan.
+Eigen::Vector3d far_point(const Scan& scan, int r, int c) {
+  const double az = scan.azimuth_rad(r, c), el = scan.elevation_rad(r, c);
+  return 100.0 *
+         Eigen::Vector3d(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az), std::sin(el));
+}
+
+// The cell's point, or its far point where there is no return.
+Eigen::Vector3d point_or_far(const Scan& scan, int r, int c) {
+  if (!scan.valid(r, c)) return far_point(scan, r, c);
+  const cv::Vec3f x = scan.xyz_m(r, c);
+  return {x[0], x[1], x[2]};
+}
+
+}  // namespace
+
+cv::Range columns_in_view(const Scan& scan, const OpenCvCamera& camera, int margin) {
+  const double rmax = camera.max_ideal_radius();
+  int lo = scan.cols, hi = -1;
+  for (int c = 0; c < scan.cols; ++c)
+    for (int r = 0; r < scan.rows; ++r) {
+      if (!camera.project_in_view(point_or_far(scan, r, c), rmax)) continue;
+      lo = std::min(lo, c);
+      hi = std::max(hi, c);
+      break;  // the column is in view
+    }
+  if (hi < 0) return cv::Range(0, 0);
+  return cv::Range(std::max(0, lo - margin), std::min(scan.cols, hi + 1 + margin));
+}
+
 void TextureBuilder::skip(const std::string& name, const std::string& why) {
   PhotoReport r;
   r.name = name;
@@ -607,16 +639,7 @@ Result<void> TextureBuilder::add_photo(const std::string& name, const cv::Mat& b
   std::vector<int> row_lo(scan_.rows, scan_.cols), row_hi(scan_.rows, -1);
   parallel_for(scan_.rows, options_.threads, [&](int r) {
     for (int c = 0; c < scan_.cols; ++c) {
-      Eigen::Vector3d X;
-      if (scan_.valid(r, c)) {
-        const cv::Vec3f x = scan_.xyz_m(r, c);
-        X = {x[0], x[1], x[2]};
-      } else {
-        const double az = scan_.azimuth_rad(r, c), el = scan_.elevation_rad(r, c);
-        X = 100.0 *
-            Eigen::Vector3d(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az), std::sin(el));
-      }
-      if (!camera.project_in_view(X, rmax)) continue;
+      if (!camera.project_in_view(point_or_far(scan_, r, c), rmax)) continue;
       row_lo[r] = std::min(row_lo[r], c);
       row_hi[r] = std::max(row_hi[r], c);
     }
@@ -671,11 +694,8 @@ Result<void> TextureBuilder::add_photo(const std::string& name, const cv::Mat& b
         const cv::Vec3f v = grid_.xyz(rr, cc);
         X = {v[0], v[1], v[2]};
       } else {
-        const int sr = std::min(rr / zoom, scan_.rows - 1),
-                  sc = std::min(cc / zoom, scan_.cols - 1);
-        const double az = scan_.azimuth_rad(sr, sc), el = scan_.elevation_rad(sr, sc);
-        X = 100.0 *
-            Eigen::Vector3d(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az), std::sin(el));
+        X = far_point(scan_, std::min(rr / zoom, scan_.rows - 1),
+                      std::min(cc / zoom, scan_.cols - 1));
       }
       const auto p = camera.project_in_view(X, rmax);
       if (!p) continue;

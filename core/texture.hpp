@@ -147,6 +147,15 @@ class TextureBuilder {
   TextureTimes times_;
 };
 
+// The columns of `scan` a photo can take colour into, or hide cells of:
+// those whose cells (directions 100 m away where there is no return) fall
+// inside the camera's view, widened by `margin` columns on both sides and
+// clamped to the grid. Empty when the camera sees none of the scan. A
+// TextureBuilder over just these columns (Scan::columns) re-projects the
+// photo as one over the whole scan does, for a fraction of the per-scan
+// cost (the daemon's preview).
+cv::Range columns_in_view(const Scan& scan, const OpenCvCamera& camera, int margin);
+
 // Compensation and blending of re-projected layers (what finish() does),
 // for callers that blend one set of layers in several ways.
 TextureResult compose_texture(const TextureGrid& grid, std::vector<PhotoLayer> layers,

@@ -47,6 +47,10 @@ Result<void> replace_png(const std::string& path, const cv::Mat& img) {
   return replace_file(path, std::string(png.begin(), png.end()));
 }
 
+// Columns re-projected beside those a photo sees: the outline discs and
+// shadow beams of cells at its border, and the layer's own one-cell rim.
+constexpr int kPreviewMarginColumns = 8;
+
 double since(std::chrono::steady_clock::time_point t) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
 }
@@ -232,33 +236,46 @@ void Processor::register_photo_now(int index, int attempt) {
   }
   const double register_s = since(t0);
   const bool ok = rep && rep->success && rep->exported;
+  const auto t1 = Clock::now();
   if (ok) {
-    // Into the preview at once: this photo's layer on the grid so far, then
-    // every layer blended.
+    // Into the preview at once: this photo's layer, then every layer
+    // blended on the whole frame's grid. The layer is re-projected on the
+    // columns the photo sees only: the per-scan work of a builder (meshes,
+    // filled gaps, outlines) over the whole frame was most of the preview's
+    // time, and nothing outside those columns can hide a cell the photo sees.
     std::lock_guard blend(blend_m_);
-    const Scan scan = snapshot(false);  // the texture's grid is the whole frame's
     TextureOptions topt;
     topt.blend = o_.preview_blend;
     topt.threads = o_.texture_threads;
-    TextureBuilder builder(scan, topt);
-    if (auto a = builder.add_photo(name, photo->bgr, rep->exported->camera); a) {
+    const OpenCvCamera& camera = rep->exported->camera;
+    const cv::Range seen = columns_in_view(lines_so_far, camera, kPreviewMarginColumns);
+    const Scan part = lines_so_far.columns(seen.start, seen.size());
+    TextureBuilder builder(part, topt);
+    if (auto a = builder.add_photo(name, photo->bgr, camera); !a) {
+      problem = a.error().message;
+    } else if (builder.layers().empty()) {
+      problem = builder.reports().empty() ? "its camera sees none of the scan"
+                                          : builder.reports().back().note;
+    } else {
+      PhotoLayer layer = builder.layers().back();
+      layer.box.x += seen.start * builder.grid().zoom;
       // A retaken photo replaces its earlier layer.
       const auto same = [&](const auto& x) { return x.name == name; };
       std::erase_if(layers_, same);
       std::erase_if(reports_, same);
-      layers_.push_back(builder.layers().back());
+      layers_.push_back(std::move(layer));
       reports_.push_back(builder.reports().back());
-      const TextureResult preview = compose_texture(builder.grid(), layers_, reports_, topt);
+      const TextureGrid whole = make_texture_grid(snapshot(false), topt.zoom, topt.surface);
+      const TextureResult preview = compose_texture(whole, layers_, reports_, topt);
       replace_png(preview_dir() + "/texture.png", draw_photo_borders(preview));
       replace_png(preview_dir() + "/coverage.png", draw_coverage(preview));
-    } else {
-      problem = a.error().message;
     }
   }
   std::lock_guard lock(m_);
   PhotoProgress& q = photos_[size_t(index)];
   if (q.attempt != attempt) return;  // retaken meanwhile: that photo's job counts
   q.register_s = register_s;
+  q.preview_s = ok ? since(t1) : 0;
   if (rep) {
     q.inliers = rep->inliers;
     q.median_edge_px = rep->median_edge_after_px;
@@ -348,7 +365,10 @@ nlohmann::json Processor::status() const {
       j["inliers"] = p.inliers;
       j["rms_px"] = p.rms_px;
       j["register_s"] = p.register_s;
-      if (p.preview_latency_s >= 0) j["preview_latency_s"] = p.preview_latency_s;
+      if (p.preview_latency_s >= 0) {
+        j["preview_latency_s"] = p.preview_latency_s;
+        j["preview_s"] = p.preview_s;
+      }
       j["registration"] = dir_ + "/registration/" + photo_name(p.index);
     }
     photos.push_back(j);

@@ -40,6 +40,7 @@ struct PhotoProgress {
   double median_edge_px = -1, rms_px = -1;
   int inliers = 0;
   double register_s = 0;
+  double preview_s = 0;           // re-projecting it and re-blending the preview
   double preview_latency_s = -1;  // from the scan covering the photo to the preview holding it
   std::optional<OpenCvCamera> camera;
   int attempt = 0;  // photos taken for this index (a retake replaces the photo)

@@ -153,6 +153,37 @@ TEST(Texture, ZBufferKeepsOccludersColourOffWhatTheyHide) {
   EXPECT_LE(bad, seen / 20000) << bad << " of " << seen;
 }
 
+// The daemon's preview re-projects a photo on the columns it sees only:
+// that must give the layer the whole scan gives, cell for cell.
+TEST(Texture, APhotoReprojectedOnTheColumnsItSeesGivesTheWholeScansLayer) {
+  sim::StationOptions so = small_station(4);
+  so.only_photos = {0, 3, 5};
+  const sim::Station st = sim::simulate_station(so);
+  TextureBuilder whole(st.scan, {});
+  for (int i : so.only_photos) {
+    const OpenCvCamera& cam = st.shots[i].truth;
+    ASSERT_TRUE(whole.add_photo(std::to_string(i), st.shots[i].image, cam));
+    const cv::Range cols = columns_in_view(st.scan, cam, 8);
+    ASSERT_GT(cols.size(), 0);
+    EXPECT_LT(cols.size(), st.scan.cols / 2) << "photo " << i << " must see part of the frame";
+    const Scan part = st.scan.columns(cols.start, cols.size());
+    TextureBuilder b(part, {});
+    ASSERT_TRUE(b.add_photo(std::to_string(i), st.shots[i].image, cam));
+    ASSERT_EQ(b.layers().size(), 1u);
+    const PhotoLayer& a = whole.layers().back();
+    const PhotoLayer& c = b.layers().back();
+    EXPECT_EQ(c.box + cv::Point(cols.start, 0), a.box) << "photo " << i;
+    if (c.box.size() != a.box.size()) continue;
+    EXPECT_EQ(cv::countNonZero(a.seen != c.seen), 0) << "photo " << i;
+    EXPECT_EQ(cv::countNonZero(a.area != c.area), 0) << "photo " << i;
+    EXPECT_EQ(a.cells_seen, c.cells_seen);
+    EXPECT_EQ(a.cells_occluded, c.cells_occluded);
+    // The same samples (floating-point rounding aside, of 0..255 values).
+    EXPECT_LT(cv::norm(a.colour, c.colour, cv::NORM_INF), 0.01) << "photo " << i;
+  }
+  EXPECT_EQ(columns_in_view(st.scan.columns(0, 0), st.shots[0].truth, 8).size(), 0);
+}
+
 // A wall 10 m away with a ledge 0.25 m proud of it, scanned at the
 // LMS-Z210's beam spacing, and a camera 0.5 m above the scanner: the step
 // is within what one oblique surface could make (the mesh joins it), yet
