@@ -278,6 +278,7 @@ TEST_F(Rig, WholeScanTakesEveryPhotoAtItsAngleRegistersAndWritesTheModel) {
     ASSERT_TRUE(p["state"] == "registered" || p["state"] == "failed") << p.dump();
     EXPECT_TRUE(fs::exists(p["registration"].get<std::string>() + "/report.json")) << p.dump();
     if (p["state"] == "failed") {
+      std::printf("photo %d: failed: %s\n", i, p.value("note", "").c_str());
       EXPECT_FALSE(p.value("note", "").empty()) << p.dump();
       continue;
     }
