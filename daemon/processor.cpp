@@ -250,21 +250,24 @@ void Processor::register_photo_now(int index, int attempt) {
     const OpenCvCamera& camera = rep->exported->camera;
     const cv::Range seen = columns_in_view(lines_so_far, camera, kPreviewMarginColumns);
     const Scan part = lines_so_far.columns(seen.start, seen.size());
-    TextureBuilder builder(part, topt);
-    if (auto a = builder.add_photo(name, photo->bgr, camera); !a) {
+    std::optional<TextureBuilder> built;
+    if (seen.size() > 0) built.emplace(part, topt);
+    if (!built) {
+      problem = "its camera sees none of the lines so far";
+    } else if (auto a = built->add_photo(name, photo->bgr, camera); !a) {
       problem = a.error().message;
-    } else if (builder.layers().empty()) {
-      problem = builder.reports().empty() ? "its camera sees none of the scan"
-                                          : builder.reports().back().note;
+    } else if (built->layers().empty()) {
+      problem = built->reports().empty() ? "its camera sees none of the scan"
+                                         : built->reports().back().note;
     } else {
-      PhotoLayer layer = builder.layers().back();
-      layer.box.x += seen.start * builder.grid().zoom;
+      PhotoLayer layer = built->layers().back();
+      layer.box.x += seen.start * built->grid().zoom;
       // A retaken photo replaces its earlier layer.
       const auto same = [&](const auto& x) { return x.name == name; };
       std::erase_if(layers_, same);
       std::erase_if(reports_, same);
       layers_.push_back(std::move(layer));
-      reports_.push_back(builder.reports().back());
+      reports_.push_back(built->reports().back());
       const TextureGrid whole = make_texture_grid(snapshot(false), topt.zoom, topt.surface);
       const TextureResult preview = compose_texture(whole, layers_, reports_, topt);
       replace_png(preview_dir() + "/texture.png", draw_photo_borders(preview));
