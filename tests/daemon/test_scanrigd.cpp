@@ -245,7 +245,10 @@ TEST_F(Rig, WholeScanTakesEveryPhotoAtItsAngleRegistersAndWritesTheModel) {
   write_config("");
   start_rig();
   start_daemon();
-  const json s = run_scan(4);
+  // Four registrations at the paper's resolution: under ASan a photo that
+  // fails its gate and then the pose search takes 30-40 s, and the whole
+  // run took 222 s in one CI run (a bound, not a measure: it ends when done).
+  const json s = run_scan(4, 600s);
   ASSERT_EQ(s["state"], "idle");
   EXPECT_EQ(s["photos_taken"], 4);
   EXPECT_EQ(s["lines"], 925);
