@@ -576,20 +576,35 @@ Eigen::Vector3d point_or_far(const Scan& scan, int r, int c) {
   return {x[0], x[1], x[2]};
 }
 
+// The bounding box, in scan cells, of the cells whose point_or_far falls
+// inside the camera's view; empty when there are none.
+cv::Rect cells_in_view(const Scan& scan, const OpenCvCamera& camera, int threads) {
+  const double rmax = camera.max_ideal_radius();
+  std::vector<int> row_lo(scan.rows, scan.cols), row_hi(scan.rows, -1);
+  parallel_for(scan.rows, threads, [&](int r) {
+    for (int c = 0; c < scan.cols; ++c) {
+      if (!camera.project_in_view(point_or_far(scan, r, c), rmax)) continue;
+      row_lo[r] = std::min(row_lo[r], c);
+      row_hi[r] = std::max(row_hi[r], c);
+    }
+  });
+  int c0 = scan.cols, c1 = -1, r0 = scan.rows, r1 = -1;
+  for (int r = 0; r < scan.rows; ++r)
+    if (row_hi[r] >= 0) {
+      c0 = std::min(c0, row_lo[r]);
+      c1 = std::max(c1, row_hi[r]);
+      r0 = std::min(r0, r);
+      r1 = std::max(r1, r);
+    }
+  return c1 < 0 ? cv::Rect() : cv::Rect(c0, r0, c1 - c0 + 1, r1 - r0 + 1);
+}
+
 }  // namespace
 
 cv::Range columns_in_view(const Scan& scan, const OpenCvCamera& camera, int margin) {
-  const double rmax = camera.max_ideal_radius();
-  int lo = scan.cols, hi = -1;
-  for (int c = 0; c < scan.cols; ++c)
-    for (int r = 0; r < scan.rows; ++r) {
-      if (!camera.project_in_view(point_or_far(scan, r, c), rmax)) continue;
-      lo = std::min(lo, c);
-      hi = std::max(hi, c);
-      break;  // the column is in view
-    }
-  if (hi < 0) return cv::Range(0, 0);
-  return cv::Range(std::max(0, lo - margin), std::min(scan.cols, hi + 1 + margin));
+  const cv::Rect in = cells_in_view(scan, camera, 0);
+  if (in.empty()) return cv::Range(0, 0);
+  return cv::Range(std::max(0, in.x - margin), std::min(scan.cols, in.x + in.width + margin));
 }
 
 void TextureBuilder::skip(const std::string& name, const std::string& why) {
@@ -636,31 +651,16 @@ Result<void> TextureBuilder::add_photo(const std::string& name, const cv::Mat& b
   // Where the photo lands in the grid: scan cells that project into it
   // (directions of missing returns taken far away).
   const int zoom = grid_.zoom;
-  std::vector<int> row_lo(scan_.rows, scan_.cols), row_hi(scan_.rows, -1);
-  parallel_for(scan_.rows, options_.threads, [&](int r) {
-    for (int c = 0; c < scan_.cols; ++c) {
-      if (!camera.project_in_view(point_or_far(scan_, r, c), rmax)) continue;
-      row_lo[r] = std::min(row_lo[r], c);
-      row_hi[r] = std::max(row_hi[r], c);
-    }
-  });
-  int c0 = scan_.cols, c1 = -1, r0 = scan_.rows, r1 = -1;
-  for (int r = 0; r < scan_.rows; ++r)
-    if (row_hi[r] >= 0) {
-      c0 = std::min(c0, row_lo[r]);
-      c1 = std::max(c1, row_hi[r]);
-      r0 = std::min(r0, r);
-      r1 = std::max(r1, r);
-    }
-  if (c1 < 0) {
+  const cv::Rect in = cells_in_view(scan_, camera, options_.threads);
+  if (in.empty()) {
     rep.note = "its camera sees none of the scan";
     reports_.push_back(rep);
     times_.reprojection_s += since(t0);
     return {};
   }
-  const cv::Rect box =
-      cv::Rect((c0 - 1) * zoom, (r0 - 1) * zoom, (c1 - c0 + 3) * zoom, (r1 - r0 + 3) * zoom) &
-      cv::Rect(0, 0, grid_.cols(), grid_.rows());
+  const cv::Rect box = cv::Rect((in.x - 1) * zoom, (in.y - 1) * zoom, (in.width + 2) * zoom,
+                                (in.height + 2) * zoom) &
+                       cv::Rect(0, 0, grid_.cols(), grid_.rows());
 
   // The photo smoothed to the texture cell's footprint (no aliasing).
   cv::Mat_<cv::Vec3f> img;

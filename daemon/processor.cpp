@@ -249,29 +249,29 @@ void Processor::register_photo_now(int index, int attempt) {
     topt.threads = o_.texture_threads;
     const OpenCvCamera& camera = rep->exported->camera;
     const cv::Range seen = columns_in_view(lines_so_far, camera, kPreviewMarginColumns);
-    const Scan part = lines_so_far.columns(seen.start, seen.size());
-    std::optional<TextureBuilder> built;
-    if (seen.size() > 0) built.emplace(part, topt);
-    if (!built) {
+    if (seen.size() == 0) {
       problem = "its camera sees none of the lines so far";
-    } else if (auto a = built->add_photo(name, photo->bgr, camera); !a) {
-      problem = a.error().message;
-    } else if (built->layers().empty()) {
-      problem = built->reports().empty() ? "its camera sees none of the scan"
-                                         : built->reports().back().note;
     } else {
-      PhotoLayer layer = built->layers().back();
-      layer.box.x += seen.start * built->grid().zoom;
-      // A retaken photo replaces its earlier layer.
-      const auto same = [&](const auto& x) { return x.name == name; };
-      std::erase_if(layers_, same);
-      std::erase_if(reports_, same);
-      layers_.push_back(std::move(layer));
-      reports_.push_back(built->reports().back());
-      const TextureGrid whole = make_texture_grid(snapshot(false), topt.zoom, topt.surface);
-      const TextureResult preview = compose_texture(whole, layers_, reports_, topt);
-      replace_png(preview_dir() + "/texture.png", draw_photo_borders(preview));
-      replace_png(preview_dir() + "/coverage.png", draw_coverage(preview));
+      const Scan part = lines_so_far.columns(seen.start, seen.size());
+      TextureBuilder builder(part, topt);
+      if (auto a = builder.add_photo(name, photo->bgr, camera); !a) {
+        problem = a.error().message;
+      } else if (builder.layers().empty()) {
+        problem = builder.reports().back().note;  // add_photo reports every photo it takes
+      } else {
+        PhotoLayer layer = builder.layers().back();
+        layer.box.x += seen.start * builder.grid().zoom;
+        // A retaken photo replaces its earlier layer.
+        const auto same = [&](const auto& x) { return x.name == name; };
+        std::erase_if(layers_, same);
+        std::erase_if(reports_, same);
+        layers_.push_back(std::move(layer));
+        reports_.push_back(builder.reports().back());
+        const TextureGrid whole = make_texture_grid(snapshot(false), topt.zoom, topt.surface);
+        const TextureResult preview = compose_texture(whole, layers_, reports_, topt);
+        replace_png(preview_dir() + "/texture.png", draw_photo_borders(preview));
+        replace_png(preview_dir() + "/coverage.png", draw_coverage(preview));
+      }
     }
   }
   std::lock_guard lock(m_);
