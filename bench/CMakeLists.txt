@@ -2,7 +2,8 @@ add_executable(foundation_bench foundation_bench.cpp)
 target_link_libraries(foundation_bench PRIVATE scanrig_sim nlohmann_json::nlohmann_json scanrig_warnings)
 
 add_executable(registration_bench registration_bench.cpp)
-target_link_libraries(registration_bench PRIVATE scanrig_sim scanrig_core nlohmann_json::nlohmann_json scanrig_warnings)
+target_link_libraries(registration_bench PRIVATE scanrig_tools scanrig_sim scanrig_core nlohmann_json::nlohmann_json scanrig_warnings)
+target_compile_definitions(registration_bench PRIVATE SCANRIG_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 add_executable(texture_bench texture_bench.cpp)
 target_link_libraries(texture_bench PRIVATE scanrig_sim scanrig_tools scanrig_core nlohmann_json::nlohmann_json scanrig_warnings)

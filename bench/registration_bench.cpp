@@ -3,7 +3,9 @@
 // per-stage times at the paper's resolution. Prints a table, writes JSON.
 // Usage: registration_bench [--stations N] [--photos K] [--modes rect,pan,none]
 //                           [--ransac ours|paper] [--json FILE] [--diagnose]
-//                           [--first-seed S]
+//                           [--first-seed S] [--real DIR|none]
+// --real: a real frame (scan.ptx, image.png, gt.json) registered with its
+// intrinsics as its own rows; by default the one in ../shared/data/real.
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -15,10 +17,15 @@
 #include <random>
 #include <sstream>
 #include <string>
+#include <type_traits>
 #include <vector>
 
+#include "core/camera_io.hpp"
+#include "core/photo.hpp"
+#include "core/ptx.hpp"
 #include "core/registration.hpp"
 #include "simulators/station.hpp"
+#include "tools/register.hpp"
 
 namespace {
 
@@ -42,7 +49,8 @@ double pct(std::vector<double> v, double q) {
 
 // Reprojection error of `est` against `truth` over the scan points the true
 // camera sees (every 3rd cell).
-void score(const Scan& scan, const OpenCvCamera& truth, const TsaiCamera& est, Sample& s) {
+template <class Camera>  // TsaiCamera or OpenCvCamera
+void score(const Scan& scan, const OpenCvCamera& truth, const Camera& est, Sample& s) {
   std::vector<double> e;
   const double rmax = truth.max_ideal_radius();
   for (int r = 0; r < scan.rows; r += 3)
@@ -60,7 +68,10 @@ void score(const Scan& scan, const OpenCvCamera& truth, const TsaiCamera& est, S
   s.median_px = pct(e, 0.5);
   s.p95_px = pct(e, 0.95);
   s.rot_deg = Eigen::AngleAxisd(est.R * truth.R.transpose()).angle() * 180 / M_PI;
-  s.centre_m = ((-est.R.transpose() * est.T) - truth.centre_laser()).norm();
+  if constexpr (std::is_same_v<Camera, OpenCvCamera>)
+    s.centre_m = (est.centre_laser() - truth.centre_laser()).norm();
+  else
+    s.centre_m = ((-est.R.transpose() * est.T) - truth.centre_laser()).norm();
 }
 
 // The rectangle a user would draw: the bounding box of the photo's true
@@ -85,6 +96,60 @@ cv::Rect2d user_rect(const Scan& scan, const OpenCvCamera& truth, std::mt19937& 
   return b;
 }
 
+// A real frame (a scan, a photo and its published calibration) registered
+// as `scanrig register` does it for a user with a calibrated camera: the
+// lens given, and for "pan" a nominal rig that puts the camera where the
+// truth does, rounded to 10 cm, looking along the scan's +x (pan 0) with no
+// tilt. Nothing else of the truth is used. Prints one line per mode.
+void real_rows(const std::string& dir, const std::vector<std::string>& modes, nlohmann::json& out) {
+  auto scan = read_ptx_scan(dir + "/scan.ptx");
+  auto photo = read_photo(dir + "/image.png");
+  auto truth = read_truth_json(dir + "/gt.json");
+  if (!scan || !photo || !truth) {
+    std::printf("\nReal frame %s: cannot read it (%s)\n", dir.c_str(),
+                !scan    ? scan.error().message.c_str()
+                : !photo ? photo.error().message.c_str()
+                         : truth.error().message.c_str());
+    return;
+  }
+  RigConfig rig;
+  rig.camera.width = truth->width;
+  rig.camera.height = truth->height;
+  rig.camera.focal_px = truth->K(1, 1);
+  const Eigen::Vector3d c = truth->centre_laser();
+  auto r10 = [](double v) { return std::round(v * 10) / 10; };
+  rig.mount.offset_m = {r10(c.x()), r10(-c.y()), r10(c.z())};  // forward, right, up at pan 0
+  std::printf("\nReal frame %s: %d x %d scan, %d x %d photo, its lens given\n", dir.c_str(),
+              scan->cols, scan->rows, photo->bgr.cols, photo->bgr.rows);
+  std::printf("%-5s %5s %7s %7s %7s %7s %6s  %s\n", "mode", "gate", "med px", "p95 px", "rot deg",
+              "ctr m", "total", "reason");
+  for (const std::string& mode : modes) {
+    if (mode == "rect") continue;  // no user here to draw one
+    RegisterInputs in;
+    in.intrinsics = *truth;
+    if (mode == "pan") {
+      in.rig = rig;
+      in.pan_deg = 0;
+    }
+    const auto t0 = std::chrono::steady_clock::now();
+    const auto rep = register_with_rig(*scan, *photo, in);
+    Sample s;
+    s.times.total_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    if (!rep) {
+      std::printf("%-5s error: %s\n", mode.c_str(), rep.error().message.c_str());
+      continue;
+    }
+    if (rep->exported) score(*scan, *truth, rep->exported->camera, s);
+    std::printf("%-5s %5s %7.2f %7.2f %7.2f %7.3f %6.2f  %s\n", mode.c_str(),
+                rep->success ? "ok" : "FAIL", s.median_px, s.p95_px, s.rot_deg, s.centre_m,
+                s.times.total_s, rep->reason.c_str());
+    out[mode] = {{"success", rep->success}, {"median_px", s.median_px},
+                 {"p95_px", s.p95_px},      {"rot_deg", s.rot_deg},
+                 {"centre_m", s.centre_m},  {"total_s", s.times.total_s},
+                 {"reason", rep->reason}};
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -96,12 +161,13 @@ int main(int argc, char** argv) {
   // and where the edge refinement takes that camera (the objective's bias).
   bool diagnose = false;
   unsigned first_seed = 1000;  // --first-seed: stations first_seed, first_seed + 1, ...
+  std::string real_dir = std::string(SCANRIG_SOURCE_DIR) + "/../shared/data/real/pjlab_manual";
   for (int i = 1; i < argc; ++i) {
     const bool has_value = i + 1 < argc;
     if (!std::strcmp(argv[i], "--diagnose"))
       diagnose = true;
     else if (has_value && !std::strcmp(argv[i], "--stations"))
-      stations = std::max(1, std::atoi(argv[++i]));
+      stations = std::max(0, std::atoi(argv[++i]));  // 0: the real frame only
     else if (has_value && !std::strcmp(argv[i], "--first-seed"))
       first_seed = unsigned(std::max(0, std::atoi(argv[++i])));
     else if (has_value && !std::strcmp(argv[i], "--photos"))
@@ -110,6 +176,8 @@ int main(int argc, char** argv) {
       modes_arg = argv[++i];
     else if (has_value && !std::strcmp(argv[i], "--json"))
       json_path = argv[++i];
+    else if (has_value && !std::strcmp(argv[i], "--real"))
+      real_dir = argv[++i];
     else if (has_value && !std::strcmp(argv[i], "--ransac"))
       paper_ransac = !std::strcmp(argv[++i], "paper");
     else {
@@ -267,6 +335,7 @@ int main(int argc, char** argv) {
   nlohmann::json summary = nlohmann::json::object();
   for (const std::string& mode : modes) {
     const auto& v = results[mode];
+    if (v.empty()) continue;
     std::vector<double> med, med_ok, p95, rot, ctr, edge, tr, tm, tc, ti, te, tt;
     int ok = 0, good = 0, under2 = 0, wrong = 0;
     for (const Sample& s : v) {
@@ -324,7 +393,13 @@ int main(int argc, char** argv) {
       "Paper (Table 1, Pentium III 850 MHz, one photo): rescaling 7 s, matching 4 s, calibration "
       "10 s;\n"
       " median edge distance 6.15 px after calibration.\n");
-  std::ofstream(json_path) << nlohmann::json{{"summary", summary}, {"photos", per_photo}}.dump(1)
-                           << "\n";
+  nlohmann::json real = nlohmann::json::object();
+  if (real_dir != "none" && std::ifstream(real_dir + "/gt.json"))
+    real_rows(real_dir, modes, real);
+  else if (real_dir != "none")
+    std::printf("\n(no real frame at %s: --real DIR)\n", real_dir.c_str());
+  std::ofstream(json_path)
+      << nlohmann::json{{"summary", summary}, {"photos", per_photo}, {"real_frame", real}}.dump(1)
+      << "\n";
   return 0;
 }

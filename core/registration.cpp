@@ -198,6 +198,44 @@ cv::Point2d refine_minimum(const cv::Point& q, double d0,
   return out;
 }
 
+Eigen::Vector3d point_of(const Scan& s, int r, int c) {
+  const cv::Vec3f v = s.xyz_m(r, c);
+  return {v[0], v[1], v[2]};
+}
+
+bool valid_cell(const Scan& s, int r, int c) {
+  return r >= 0 && c >= 0 && r < s.rows && c < s.cols && s.valid(r, c);
+}
+
+// Three neighbouring cells along a line of the grid lie on one surface:
+// their ranges agree (within the noise of a surface facing the scanner), or
+// their points are nearly evenly spaced along a nearly straight line. The
+// second is a surface seen at a grazing angle, as the ground is by a
+// scanner with few, widely spaced rows, where neighbouring ranges differ by
+// tens of percent; at a depth jump one interval is far longer than the
+// other, and a thin object in front of a background leaves its middle point
+// far off the chord.
+bool one_surface(const Scan& s, cv::Point a, cv::Point b, cv::Point c) {
+  const float ra = s.range_m(a.y, a.x), rb = s.range_m(b.y, b.x), rc = s.range_m(c.y, c.x);
+  const float lo = std::min({ra, rb, rc}), hi = std::max({ra, rb, rc});
+  if (hi - lo <= 0.03f * lo + 0.05f) return true;
+  const Eigen::Vector3d A = point_of(s, a.y, a.x), B = point_of(s, b.y, b.x),
+                        C = point_of(s, c.y, c.x);
+  const double noise = 0.05 + 0.005 * lo;
+  const double d1 = (B - A).norm(), d2 = (C - B).norm(), chord = (C - A).norm();
+  if (std::max(d1, d2) > 3 * std::min(d1, d2) + noise) return false;
+  const double off = (B - A).cross(C - A).norm() / std::max(chord, 1e-9);
+  return off <= 0.25 * chord + noise;
+}
+
+// Two neighbouring cells lie on one surface: judged with the cell before or
+// after them along their line, whichever is valid.
+bool one_surface(const Scan& s, cv::Point a, cv::Point b) {
+  const cv::Point d = b - a;
+  if (valid_cell(s, b.y + d.y, b.x + d.x) && one_surface(s, a, b, b + d)) return true;
+  return valid_cell(s, a.y - d.y, a.x - d.x) && one_surface(s, a - d, a, b);
+}
+
 // The 3D point at a fractional cell, interpolated from its four cells when
 // they lie on one surface (no depth jump); else the nearest cell's.
 bool cell_point_at(const Scan& s, const cv::Point2d& p, Eigen::Vector3d& X) {
@@ -208,13 +246,11 @@ bool cell_point_at(const Scan& s, const cv::Point2d& p, Eigen::Vector3d& X) {
     const float r00 = s.range_m(y0, x0), r01 = s.range_m(y0, x0 + 1), r10 = s.range_m(y0 + 1, x0),
                 r11 = s.range_m(y0 + 1, x0 + 1);
     const float lo = std::min({r00, r01, r10, r11}), hi = std::max({r00, r01, r10, r11});
-    if (hi - lo < 0.05f * lo + 0.05f) {
-      auto P = [&](int r, int c) {
-        const cv::Vec3f v = s.xyz_m(r, c);
-        return Eigen::Vector3d(v[0], v[1], v[2]);
-      };
-      X = (1 - fy) * ((1 - fx) * P(y0, x0) + fx * P(y0, x0 + 1)) +
-          fy * ((1 - fx) * P(y0 + 1, x0) + fx * P(y0 + 1, x0 + 1));
+    const cv::Point c00(x0, y0), c01(x0 + 1, y0), c10(x0, y0 + 1), c11(x0 + 1, y0 + 1);
+    if (hi - lo < 0.05f * lo + 0.05f || (one_surface(s, c00, c01) && one_surface(s, c10, c11) &&
+                                         one_surface(s, c00, c10) && one_surface(s, c01, c11))) {
+      X = (1 - fy) * ((1 - fx) * point_of(s, y0, x0) + fx * point_of(s, y0, x0 + 1)) +
+          fy * ((1 - fx) * point_of(s, y0 + 1, x0) + fx * point_of(s, y0 + 1, x0 + 1));
       return true;
     }
   }
@@ -367,18 +403,15 @@ std::vector<Eigen::Vector3d> edge_points_3d(const Scan& scan, const cv::Mat& ref
   for (int r = 1; r + 1 < er.rows; ++r)
     for (int c = 1; c + 1 < er.cols; ++c) {
       if (!er.at<uint8_t>(r, c) || !mask.at<uint8_t>(r, c)) continue;
-      float lo = 1e9f, hi = 0;
-      bool all_valid = true;
-      for (int dr = -1; dr <= 1; ++dr)
-        for (int dc = -1; dc <= 1; ++dc) {
-          if (!scan.valid(r + dr, c + dc)) {
-            all_valid = false;
-            continue;
-          }
-          lo = std::min(lo, scan.range_m(r + dr, c + dc));
-          hi = std::max(hi, scan.range_m(r + dr, c + dc));
-        }
-      if (!all_valid || hi - lo > 0.03f * lo + 0.05f) continue;
+      bool on_surface = true;
+      for (int dr = -1; dr <= 1 && on_surface; ++dr)
+        for (int dc = -1; dc <= 1; ++dc) on_surface &= scan.valid(r + dr, c + dc);
+      // Each of the four lines through the cell (row, column, diagonals).
+      const cv::Point mid(c, r);
+      for (const cv::Point d :
+           {cv::Point(1, 0), cv::Point(0, 1), cv::Point(1, 1), cv::Point(1, -1)})
+        on_surface = on_surface && one_surface(scan, mid - d, mid, mid + d);
+      if (!on_surface) continue;
       const double m0 = mag.at<float>(r, c);
       const double n = std::hypot(gx.at<float>(r, c), gy.at<float>(r, c));
       if (n < 1e-6) continue;

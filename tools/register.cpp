@@ -3,6 +3,8 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/core/eigen.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <sstream>
@@ -57,13 +59,75 @@ cv::Rect area(const RegistrationReport& r, cv::Size grid) {
   return b & cv::Rect(0, 0, grid.width, grid.height);
 }
 
+// Tsai's model has one radial term. A calibrated lens it cannot follow
+// within half a pixel (k2, k3, tangential terms) is taken out of the photo
+// first: the photo is resampled to the pinhole of the same camera matrix,
+// and that pinhole is registered. The result keeps the given lens.
+constexpr double kRadialModelTolerancePx = 0.5;
+
+struct PreparedPhoto {
+  Photo photo;                           // what is registered
+  std::optional<TsaiCamera> intrinsics;  // of that photo
+  std::optional<OpenCvCamera> lens;      // set when the photo was undistorted
+};
+
+PreparedPhoto prepare(const Photo& photo, const RegisterInputs& in) {
+  PreparedPhoto p{photo, std::nullopt, std::nullopt};
+  if (!in.intrinsics) return p;
+  const TsaiImport radial = from_opencv(*in.intrinsics);
+  if (radial.max_residual_px <= kRadialModelTolerancePx) {
+    p.intrinsics = radial.camera;
+    return p;
+  }
+  const OpenCvCamera& lens = *in.intrinsics;
+  cv::Mat K, dist;
+  cv::eigen2cv(lens.K, K);
+  dist = cv::Mat(1, 5, CV_64F, const_cast<double*>(lens.dist.data())).clone();
+  cv::Mat ideal;  // a new image: photo.bgr's pixels are shared with the caller's
+  cv::undistort(photo.bgr, ideal, K, dist, K);
+  p.photo.bgr = ideal;
+  TsaiCamera pin;
+  pin.width = lens.width;
+  pin.height = lens.height;
+  pin.f = lens.K(1, 1);
+  pin.sx = lens.K(0, 0) / lens.K(1, 1);
+  pin.cx = lens.K(0, 2);
+  pin.cy = lens.K(1, 2);
+  pin.kappa1 = 0;
+  p.intrinsics = pin;
+  p.lens = lens;
+  return p;
+}
+
+// The registered pinhole's pose with the given lens (after prepare()).
+void restore_lens(const PreparedPhoto& p, RegistrationReport& rep) {
+  if (!p.lens || !rep.exported) return;
+  rep.exported->camera.K = p.lens->K;
+  rep.exported->camera.dist = p.lens->dist;
+  rep.exported->max_residual_px = 0;
+  rep.reason += "; the photo was undistorted with the given lens first";
+}
+
+Result<RegistrationReport> register_prepared(const Scan& scan, const PreparedPhoto& prepared,
+                                             const RegisterInputs& in);
+
 }  // namespace
 
-Result<RegistrationReport> register_with_rig(const Scan& scan, const Photo& photo_in,
+Result<RegistrationReport> register_with_rig(const Scan& scan, const Photo& photo,
                                              const RegisterInputs& in) {
-  const Photo* photo = &photo_in;
+  const PreparedPhoto prepared = prepare(photo, in);
+  auto rep = register_prepared(scan, prepared, in);
+  if (rep) restore_lens(prepared, *rep);
+  return rep;
+}
+
+namespace {
+
+Result<RegistrationReport> register_prepared(const Scan& scan, const PreparedPhoto& prepared,
+                                             const RegisterInputs& in) {
+  const Photo* photo = &prepared.photo;
   const std::optional<RigConfig>& rig = in.rig;
-  const std::optional<TsaiCamera>& intrinsics = in.intrinsics;
+  const std::optional<TsaiCamera>& intrinsics = prepared.intrinsics;
   // Where to start: the user's rectangle, the pan angle with the rig's
   // nominal mount, or a search over the whole panorama.
   std::optional<Placement> place;
@@ -108,12 +172,16 @@ Result<RegistrationReport> register_with_rig(const Scan& scan, const Photo& phot
   return rep;
 }
 
+}  // namespace
+
 Result<RegistrationReport> register_and_write(const Scan& scan, const Photo& photo_in,
                                               const RegisterInputs& in,
                                               const std::string& out_dir) {
-  const Photo* photo = &photo_in;
-  auto registered = register_with_rig(scan, photo_in, in);
+  const PreparedPhoto prepared = prepare(photo_in, in);
+  const Photo* photo = &prepared.photo;  // the pictures show what was registered
+  auto registered = register_prepared(scan, prepared, in);
   if (!registered) return registered;
+  restore_lens(prepared, *registered);
   const RegistrationReport& rep = *registered;
   std::error_code ec;
   std::filesystem::create_directories(out_dir, ec);
@@ -122,7 +190,7 @@ Result<RegistrationReport> register_and_write(const Scan& scan, const Photo& pho
   cf.success = rep.success;
   if (rep.camera) {
     cf.camera = rep.exported->camera;
-    cf.tsai = rep.camera;
+    if (!prepared.lens) cf.tsai = rep.camera;  // else it is of the undistorted photo
   } else {
     // No camera at all: a placeholder the reader can parse, marked failed.
     cf.camera.width = photo->bgr.cols;
@@ -222,7 +290,7 @@ int run_register(const RegisterArgs& a, std::ostream& out, std::ostream& err) {
     if (!c) return bad(c.error().message);
     rig = *c;
   }
-  std::optional<TsaiCamera> intrinsics;
+  std::optional<OpenCvCamera> intrinsics;
   if (!a.intrinsics.empty()) {
     auto f = read_camera_yml(a.intrinsics, true);
     if (!f) return bad(f.error().message);
@@ -230,7 +298,7 @@ int run_register(const RegisterArgs& a, std::ostream& out, std::ostream& err) {
       return bad(a.intrinsics + ": intrinsics are for " + std::to_string(f->camera.width) + " x " +
                  std::to_string(f->camera.height) + " images, the photo is " +
                  std::to_string(photo->bgr.cols) + " x " + std::to_string(photo->bgr.rows));
-    intrinsics = from_opencv(f->camera).camera;
+    intrinsics = f->camera;
   }
 
   RegisterInputs in;

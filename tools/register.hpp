@@ -33,7 +33,10 @@ struct RegisterInputs {
   std::optional<cv::Rect2d> rect;
   std::optional<double> pan_deg;
   std::optional<RigConfig> rig;
-  std::optional<TsaiCamera> intrinsics;
+  // A calibrated lens (camera.yml without the pose): extrinsics only. One
+  // that Tsai's single radial term cannot follow is taken out of the photo
+  // first; camera.yml then carries the given lens.
+  std::optional<OpenCvCamera> intrinsics;
 };
 Result<RegistrationReport> register_with_rig(const Scan& scan, const Photo& photo,
                                              const RegisterInputs& in);

@@ -9,6 +9,10 @@
 #include <iterator>
 #include <string>
 
+#include "core/camera.hpp"
+#include "core/camera_io.hpp"
+#include "core/ptx.hpp"
+
 namespace {
 
 struct Result {
@@ -111,6 +115,98 @@ TEST(CliRegister, RegistersAStationPhotoAndReportsIt) {
   EXPECT_NE(r.out.find("--config"), std::string::npos) << r.out;
   r = run(base + " --intrinsics " + kRegDir + "/st/rig.toml -o " + kRegDir + "/bad");
   EXPECT_EQ(r.code, 2) << r.out;
+}
+
+// The median distance, in photo pixels, between where two cameras put the
+// scan points the first one sees (every 4th cell).
+double median_disagreement(const std::string& ptx, const scanrig::OpenCvCamera& truth,
+                           const scanrig::OpenCvCamera& est) {
+  auto scan = scanrig::read_ptx_scan(ptx);
+  if (!scan) return 1e9;
+  std::vector<double> e;
+  const double rmax = truth.max_ideal_radius();
+  for (int r = 0; r < scan->rows; r += 4)
+    for (int c = 0; c < scan->cols; c += 4) {
+      if (!scan->valid(r, c)) continue;
+      const cv::Vec3f v = scan->xyz_m(r, c);
+      const auto pt = truth.project_in_view({v[0], v[1], v[2]}, rmax);
+      if (!pt || pt->x() < 0 || pt->y() < 0 || pt->x() >= truth.width || pt->y() >= truth.height)
+        continue;
+      const auto pe = est.project({v[0], v[1], v[2]});
+      e.push_back(pe ? (*pe - *pt).norm() : 1e6);
+    }
+  if (e.empty()) return 1e9;
+  std::nth_element(e.begin(), e.begin() + e.size() / 2, e.end());
+  return e[e.size() / 2];
+}
+
+// An intrinsics-only camera.yml of a lens.
+void write_intrinsics(const std::string& path, const scanrig::OpenCvCamera& lens) {
+  scanrig::CameraFile f;
+  f.camera = lens;
+  f.has_pose = false;
+  ASSERT_TRUE(scanrig::write_camera_yml(path, f));
+}
+
+TEST(CliRegister, AKnownLensIsKeptAndOnlyThePoseIsFound) {
+  // The simulated lens has k2 and tangential terms that Tsai's one radial
+  // term cannot follow: the photo is undistorted with it first, and
+  // camera.yml carries the lens as given.
+  const std::string dir = kRegDir + "_lens";
+  std::filesystem::remove_all(dir);
+  Result r = run(std::string(SCANRIG_SIM_BIN) +
+                 " station --seed 1000 --photos 12 --only-photos 1 -o " + dir + "/st");
+  ASSERT_EQ(r.code, 0) << r.out;
+  auto truth = scanrig::read_truth_json(dir + "/st/truth/01.json");
+  ASSERT_TRUE(truth);
+  ASSERT_GT(scanrig::from_opencv(*truth).max_residual_px, 0.5);  // else this tests nothing
+  write_intrinsics(dir + "/lens.yml", *truth);
+  r = run(std::string(SCANRIG_BIN) + " register " + dir + "/st/scan.ptx " + dir +
+          "/st/photos/01.png --config " + dir + "/st/rig.toml --intrinsics " + dir +
+          "/lens.yml -o " + dir + "/out");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("undistorted with the given lens"), std::string::npos) << r.out;
+  auto cam = scanrig::read_camera_yml(dir + "/out/camera.yml");
+  ASSERT_TRUE(cam);
+  EXPECT_LT((cam->camera.K - truth->K).norm(), 1e-9);
+  for (int i = 0; i < 5; ++i) EXPECT_NEAR(cam->camera.dist[i], truth->dist[i], 1e-12) << i;
+  EXPECT_LT(median_disagreement(dir + "/st/scan.ptx", *truth, cam->camera), 2.0);
+}
+
+TEST(CliRegister, TheRealSpinningLidarFrameEndsWithAClearOutcome) {
+  // A real 64-beam frame and its photo (../shared/data/real), registered as
+  // a user with a calibrated camera and a rough idea of the mount would.
+  // It must end with a camera near the published one or a refusal with its
+  // reason: never a crash, and never a wrong camera passed as good.
+  const std::string real = std::string(SCANRIG_SOURCE_DIR) + "/../shared/data/real/pjlab_manual";
+  if (!std::filesystem::exists(real + "/gt.json")) GTEST_SKIP() << "no " << real;
+  const std::string dir = kRegDir + "_real";
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  auto truth = scanrig::read_truth_json(real + "/gt.json");
+  ASSERT_TRUE(truth);
+  write_intrinsics(dir + "/lens.yml", *truth);
+  std::ofstream(dir + "/rig.toml")
+      << "[scanner]\nrows = 64\ncolumns = 1800\nazimuth_span_deg = 360\n"
+         "elevation_min_deg = -25\nelevation_max_deg = 15\n"
+         "[camera]\nwidth = 1920\nheight = 1200\nfocal_px = 2100\n"
+         "[mount]\noffset_m = [0.6, 0, -0.3]\n";
+  for (const std::string mode : {"pan", "none"}) {
+    const std::string args = mode == "pan" ? " --config " + dir + "/rig.toml --pan-deg 0" : "";
+    const Result r =
+        run(std::string(SCANRIG_BIN) + " register " + real + "/scan.ptx " + real + "/image.png" +
+            args + " --intrinsics " + dir + "/lens.yml -o " + dir + "/" + mode);
+    ASSERT_TRUE(r.code == 0 || r.code == 3) << mode << ": " << r.out;
+    EXPECT_NE(r.out.find(mode == "pan" ? "pan placement" : "search placement"), std::string::npos)
+        << r.out;
+    auto cam = scanrig::read_camera_yml(dir + "/" + mode + "/camera.yml");
+    ASSERT_TRUE(cam) << mode;
+    EXPECT_EQ(cam->success, r.code == 0) << mode;
+    if (r.code == 0)
+      EXPECT_LT(median_disagreement(real + "/scan.ptx", *truth, cam->camera), 5.0) << mode;
+    else
+      EXPECT_NE(r.out.find("FAILED: "), std::string::npos) << r.out;
+  }
 }
 
 }  // namespace
