@@ -4,6 +4,9 @@
 // Usage: registration_bench [--stations N] [--photos K] [--modes rect,pan,none]
 //                           [--ransac ours|paper] [--json FILE] [--diagnose]
 //                           [--first-seed S] [--real DIR|none]
+//                           [--scanner lms-z210|multibeam]
+// --scanner multibeam: a 64-row spinning lidar over outdoor scenes with its
+// rig's camera and the lens given (--intrinsics), as its own table.
 // --real: a real frame (scan.ptx, image.png, gt.json) registered with its
 // intrinsics as its own rows; by default the one in ../shared/data/real.
 #include <algorithm>
@@ -162,6 +165,7 @@ int main(int argc, char** argv) {
   bool diagnose = false;
   unsigned first_seed = 1000;  // --first-seed: stations first_seed, first_seed + 1, ...
   std::string real_dir = std::string(SCANRIG_SOURCE_DIR) + "/../shared/data/real/pjlab_manual";
+  bool multibeam = false;
   for (int i = 1; i < argc; ++i) {
     const bool has_value = i + 1 < argc;
     if (!std::strcmp(argv[i], "--diagnose"))
@@ -176,6 +180,8 @@ int main(int argc, char** argv) {
       modes_arg = argv[++i];
     else if (has_value && !std::strcmp(argv[i], "--json"))
       json_path = argv[++i];
+    else if (has_value && !std::strcmp(argv[i], "--scanner"))
+      multibeam = !std::strcmp(argv[++i], "multibeam");
     else if (has_value && !std::strcmp(argv[i], "--real"))
       real_dir = argv[++i];
     else if (has_value && !std::strcmp(argv[i], "--ransac"))
@@ -191,6 +197,7 @@ int main(int argc, char** argv) {
     for (std::string m; std::getline(ss, m, ',');) modes.push_back(m);
   }
   std::map<std::string, std::vector<Sample>> results;
+  cv::Size scan_size, photo_size;
   nlohmann::json per_photo = nlohmann::json::array();
   for (int k = 0; k < stations; ++k) {
     sim::StationOptions so;
@@ -200,7 +207,18 @@ int main(int argc, char** argv) {
     so.mount = k % 4 == 1   ? sim::MountKind::kPortrait
                : k % 4 == 3 ? sim::MountKind::kSideways
                             : sim::MountKind::kLandscape;
+    if (multibeam) {  // outdoors, a landscape camera fixed beside the lidar
+      so.scene = sim::SceneKind::kFarmhouse;
+      so.mount = sim::MountKind::kLandscape;
+      so.scanner = sim::multibeam_scanner();
+      so.laser = sim::multibeam_laser();
+      so.multibeam_camera = true;
+    }
     const sim::Station st = sim::simulate_station(so);
+    if (k == 0) {
+      scan_size = cv::Size(st.scan.cols, st.scan.rows);
+      photo_size = st.shots.front().image.size();
+    }
     std::mt19937 g(so.seed);
     for (int p = 0; p < photos; ++p) {
       const sim::Shot& shot = st.shots[p];
@@ -217,11 +235,12 @@ int main(int argc, char** argv) {
         prior.focal_px = st.nominal.camera.focal_px;
         prior.centre_laser = Eigen::Vector3d::Zero();
         prior.centre_sigma_m = std::max(0.1, st.nominal.mount.offset_m.norm());
+        std::optional<cv::Rect2d> rect;
         if (mode == "rect") {
-          place = Placement{
-              PlanarTransform::from_rect(user_rect(st.scan, shot.truth, g), shot.image.size(),
-                                         -st.nominal.mount.roll_deg * M_PI / 180),
-              "rect"};
+          rect = user_rect(st.scan, shot.truth, g);
+          place = Placement{PlanarTransform::from_rect(*rect, shot.image.size(),
+                                                       -st.nominal.mount.roll_deg * M_PI / 180),
+                            "rect"};
           ro.tsai.prior = prior;
         } else if (mode == "pan") {
           place = predict_placement(st.scan, shot.image.size(), st.nominal.camera.focal_px,
@@ -235,9 +254,20 @@ int main(int argc, char** argv) {
         Sample s;
         if (place || mode == "none") {
           const auto t0 = std::chrono::steady_clock::now();
-          const RegistrationReport rep = mode == "none"
-                                             ? register_photo_anywhere(st.scan, shot.image, ro)
-                                             : register_photo(st.scan, shot.image, *place, ro);
+          RegistrationReport rep;
+          if (multibeam) {
+            // As `scanrig register --intrinsics` does it: the lens known.
+            RegisterInputs in;
+            in.intrinsics = shot.truth;
+            if (mode != "none") in.rig = st.nominal;
+            if (mode == "pan") in.pan_deg = shot.pan_deg;
+            in.rect = rect;
+            auto r = register_with_rig(st.scan, Photo{shot.image, {}, {}}, in);
+            if (r) rep = *r;
+          } else {
+            rep = mode == "none" ? register_photo_anywhere(st.scan, shot.image, ro)
+                                 : register_photo(st.scan, shot.image, *place, ro);
+          }
           s.times = rep.times;
           s.times.total_s =
               std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -249,7 +279,10 @@ int main(int argc, char** argv) {
           s.rms = rep.rms_px;
           s.reason = rep.reason;
           s.contrast = rep.edge_contrast;
-          if (rep.camera) score(st.scan, shot.truth, *rep.camera, s);
+          if (multibeam && rep.exported)
+            score(st.scan, shot.truth, rep.exported->camera, s);
+          else if (rep.camera)
+            score(st.scan, shot.truth, *rep.camera, s);
           if (diagnose) {
             std::vector<double> ex, ey, en;
             for (size_t i = 0; i < rep.matches.size(); ++i) {
@@ -326,9 +359,10 @@ int main(int argc, char** argv) {
     }
   }
   std::printf(
-      "\nRegistration against ground truth: %d stations x %d photos (1850 x 444 scan, 1536 x 1024 "
-      "photos)\n",
-      stations, photos);
+      "\nRegistration against ground truth: %d stations x %d photos (%s: %d x %d scan, "
+      "%d x %d photos%s)\n",
+      stations, photos, multibeam ? "64-beam lidar, outdoors" : "LMS-Z210", scan_size.width,
+      scan_size.height, photo_size.width, photo_size.height, multibeam ? ", lens given" : "");
   std::printf("%-5s %6s %6s %6s %7s %7s %7s %7s %7s %6s | %5s %5s %5s %5s %5s %5s\n", "mode",
               "gate", "<2px", "wrong", "med px", "med ok", "p95 px", "rot deg", "ctr m", "edge",
               "resc", "match", "calib", "iter", "edge", "total");

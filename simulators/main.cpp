@@ -53,6 +53,13 @@ int main(int argc, char** argv) {
   station->add_option("--span-deg", opt.scanner.azimuth_span_deg, "azimuth span of the frame scan")
       ->check(CLI::Range(10.0, 360.0))
       ->capture_default_str();
+  std::string scanner_kind = "lms-z210";
+  station
+      ->add_option("--scanner", scanner_kind,
+                   "lms-z210 | multibeam (64 rows over 360 degrees, its rig's camera; "
+                   "--rows/--cols/--span-deg are then ignored)")
+      ->check(CLI::IsMember({"lms-z210", "multibeam"}))
+      ->capture_default_str();
   station->add_option("--threads", opt.threads, "worker threads (0: all cores)")
       ->capture_default_str();
   station->add_option("--only-photos", opt.only_photos,
@@ -185,6 +192,11 @@ int main(int argc, char** argv) {
     opt.mount = mount == "portrait"   ? sim::MountKind::kPortrait
                 : mount == "sideways" ? sim::MountKind::kSideways
                                       : sim::MountKind::kLandscape;
+    if (scanner_kind == "multibeam") {
+      opt.scanner = sim::multibeam_scanner();
+      opt.laser = sim::multibeam_laser();
+      opt.multibeam_camera = true;
+    }
     const auto t0 = std::chrono::steady_clock::now();
     const sim::Station st = sim::simulate_station(opt);
     const auto t1 = std::chrono::steady_clock::now();

@@ -55,6 +55,27 @@ uint8_t tone(float linear) {
   return static_cast<uint8_t>(std::lround(255.f * std::pow(v, 1.f / 2.2f)));
 }
 
+ScannerConfig multibeam_scanner() {
+  ScannerConfig s;
+  s.rows = 64;
+  s.columns = 2000;
+  s.azimuth_start_deg = 0;
+  s.azimuth_span_deg = 360;
+  s.elevation_min_deg = -25;
+  s.elevation_max_deg = 15;
+  return s;
+}
+
+LaserOptions multibeam_laser() {
+  LaserOptions o;
+  o.range_noise_m = 0.02;
+  o.speckle = 0.12;
+  o.max_range_m = 200;
+  o.dropout = 0.01;
+  o.row_gain_sigma = 0.1;
+  return o;
+}
+
 PhotoEffects clean_effects() {
   PhotoEffects e;
   e.vignetting = 0;
@@ -113,6 +134,9 @@ Scan simulate_scan(const Scene& scene, const ScannerConfig& sc, const LaserOptio
                  (1 + 0.025 * h->t);
         }
       amp /= sub * sub;
+      if (opt.row_gain_sigma > 0)  // the same gain for a row's every cell: one laser's response
+        amp *=
+            std::exp(opt.row_gain_sigma * gauss(seed, 0xFFFF0000u + static_cast<uint32_t>(r), 7));
       double range = hit->t;
       if (opt.noise) {
         range += opt.range_noise_m * gauss(seed, cell, 4);
@@ -224,6 +248,12 @@ Station simulate_station(const StationOptions& opt) {
   rig.camera.height = opt.mount == MountKind::kPortrait ? 1536 : 1024;
   rig.camera.focal_px = 1400;
   rig.mount.offset_m = {0.04, 0.0, 0.26};
+  if (opt.multibeam_camera) {
+    rig.camera.width = opt.mount == MountKind::kPortrait ? 1200 : 1920;
+    rig.camera.height = opt.mount == MountKind::kPortrait ? 1920 : 1200;
+    rig.camera.focal_px = 2100;
+    rig.mount.offset_m = {0.6, 0.0, -0.35};
+  }
   rig.mount.roll_deg = opt.mount == MountKind::kSideways ? 90 : 0;
   rig.plan.pan_deg = spread_pan_positions(opt.scanner, opt.photos);
 

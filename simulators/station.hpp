@@ -31,7 +31,18 @@ struct LaserOptions {
   double dropout = 0.002;  // random lost returns
   bool noise = true;       // false: exact ranges and amplitudes (tests)
   int subbeams = 2;        // footprint sampling per axis for the amplitude
+  // Per-row intensity gain, log-normal sigma: a multi-beam lidar's lasers
+  // each have their own response, which leaves stripes along the rows that
+  // no photo shows. 0 for a single-beam instrument.
+  double row_gain_sigma = 0;
 };
+
+// A spinning 64-beam lidar (Pandar64 / HDL-64 class): 64 rows from +15 to
+// -25 degrees, 2000 columns over the full turn, 2 cm range noise, stronger
+// speckle and per-beam gains; and the camera such rigs carry (1920 x 1200,
+// about 49 degrees across, 0.6 m ahead of the lidar and 0.35 m below).
+ScannerConfig multibeam_scanner();
+LaserOptions multibeam_laser();
 
 struct PhotoEffects {
   double gain = 1;                   // exposure relative to the reference
@@ -66,9 +77,10 @@ struct StationOptions {
   MountKind mount = MountKind::kLandscape;
   ScannerConfig scanner;
   LaserOptions laser;
-  int threads = 0;               // 0: all cores
-  bool render_photos = true;     // false: cameras and truth only (fast geometry tests)
-  std::vector<int> only_photos;  // when not empty: render just these (the plan keeps all)
+  int threads = 0;                // 0: all cores
+  bool render_photos = true;      // false: cameras and truth only (fast geometry tests)
+  std::vector<int> only_photos;   // when not empty: render just these (the plan keeps all)
+  bool multibeam_camera = false;  // the camera of multibeam_scanner()'s rigs, not the head's
 };
 
 struct Shot {

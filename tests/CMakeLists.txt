@@ -90,5 +90,6 @@ scanrig_test(scanrigd_tests LABEL functional
   SOURCES daemon/test_scanrigd.cpp
   LIBS scanrig_daemon scanrig_sim)
 target_compile_definitions(scanrigd_tests PRIVATE
-  SCANRIGD_BIN="$<TARGET_FILE:scanrigd>" SCANRIG_SIM_BIN="$<TARGET_FILE:scanrig-sim>")
-add_dependencies(scanrigd_tests scanrigd scanrig-sim)
+  SCANRIGD_BIN="$<TARGET_FILE:scanrigd>" SCANRIG_SIM_BIN="$<TARGET_FILE:scanrig-sim>"
+  SCANRIG_PTY_PRELOAD="${pty_preload}")
+add_dependencies(scanrigd_tests scanrigd scanrig-sim pty_shim)

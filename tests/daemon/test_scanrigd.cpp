@@ -316,6 +316,27 @@ TEST_F(Rig, AScannerThatHangsUpMidScanIsReconnectedAndNoLineIsLost) {
   EXPECT_EQ(scan->valid_count(), truth->valid_count());
 }
 
+TEST_F(Rig, OverASerialLinkEveryLineArrivesInOrderAndTheScanEnds) {
+  // The scanner on a pseudo-terminal, the daemon's real serial driver
+  // (libserialport) on the other end: the rig as it is cabled in the field.
+  // libserialport needs the test shim to open a pty (tests/drivers/pty_shim.cpp).
+  write_config("", "transport = \"tcp\"",
+               "transport = \"serial\"\ndevice = \"" + dir_ + "/scanner.tty\"\nbaud = 921600");
+  start_rig();
+  start_daemon({}, {"LD_PRELOAD=" SCANRIG_PTY_PRELOAD});
+  const json s = run_scan(2);
+  EXPECT_EQ(s["lines"], 462);
+  EXPECT_EQ(s["photos_taken"], 2);
+  EXPECT_EQ(s["scanner"]["corrupted_records"], 0) << s["scanner"].dump();
+  auto scan = read_ptx_scan(s["session_dir"].get<std::string>() + "/scan.ptx");
+  ASSERT_TRUE(scan);
+  auto truth = read_ptx_scan(dir_ + "/truth/scan.ptx");
+  ASSERT_TRUE(truth);
+  EXPECT_EQ(scan->valid_count(), truth->valid_count());
+  EXPECT_NE(slurp(dir_ + "/rig.log").find("serial " + dir_ + "/scanner.tty"), std::string::npos)
+      << slurp(dir_ + "/rig.log");
+}
+
 TEST_F(Rig, KillNineMidScanThenResumeKeepsEveryIntactLineAndCompletes) {
   start_rig();
   start_daemon();
