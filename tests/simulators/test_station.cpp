@@ -184,6 +184,44 @@ TEST(Station, FarmhouseHasSkyWithoutReturns) {
   EXPECT_LT(cv::countNonZero(st.scan.valid.row(0)), st.scan.cols / 4);
 }
 
+TEST(Station, AMultibeamLidarHasFewRowsOverTheWholeTurnAndAGainPerBeam) {
+  StationOptions o;
+  o.seed = 11;
+  o.photos = 4;
+  o.scene = SceneKind::kFarmhouse;
+  o.scanner = multibeam_scanner();
+  o.laser = multibeam_laser();
+  o.multibeam_camera = true;
+  o.render_photos = false;
+  const Station st = simulate_station(o);
+  EXPECT_EQ(st.scan.rows, 64);
+  EXPECT_EQ(st.scan.cols, 2000);
+  EXPECT_EQ(st.nominal.camera.width, 1920);
+  EXPECT_EQ(st.nominal.camera.height, 1200);
+  EXPECT_GT(st.scan.valid_count(), st.scan.rows * st.scan.cols / 3);
+  // The same scan without the per-beam gains: the ratio of the two is one
+  // value per row (up to the additive noise, which comes after the gain),
+  // and the rows differ.
+  o.laser.row_gain_sigma = 0;
+  const Station flat = simulate_station(o);
+  std::vector<double> row_ratio;
+  for (int r = 0; r < st.scan.rows; ++r) {
+    std::vector<double> q;
+    for (int c = 0; c < st.scan.cols; ++c)
+      if (st.scan.valid(r, c) && flat.scan.valid(r, c) && flat.scan.reflectance(r, c) > 0.05f &&
+          st.scan.reflectance(r, c) < 0.99f)
+        q.push_back(st.scan.reflectance(r, c) / flat.scan.reflectance(r, c));
+    if (q.size() < 50) continue;
+    std::sort(q.begin(), q.end());
+    const double q10 = q[q.size() / 10], q90 = q[q.size() * 9 / 10];
+    EXPECT_NEAR(q10, q90, 0.04 * q90) << "row " << r;
+    row_ratio.push_back(q[q.size() / 2]);
+  }
+  ASSERT_GT(row_ratio.size(), 20u);
+  const auto [lo, hi] = std::minmax_element(row_ratio.begin(), row_ratio.end());
+  EXPECT_GT(*hi / *lo, 1.15);
+}
+
 TEST(Station, WritesTheDocumentedLayout) {
   StationOptions o = small(9);
   o.photos = 2;
