@@ -109,21 +109,6 @@ void restore_lens(const PreparedPhoto& p, RegistrationReport& rep) {
 }
 
 Result<RegistrationReport> register_prepared(const Scan& scan, const PreparedPhoto& prepared,
-                                             const RegisterInputs& in);
-
-}  // namespace
-
-Result<RegistrationReport> register_with_rig(const Scan& scan, const Photo& photo,
-                                             const RegisterInputs& in) {
-  const PreparedPhoto prepared = prepare(photo, in);
-  auto rep = register_prepared(scan, prepared, in);
-  if (rep) restore_lens(prepared, *rep);
-  return rep;
-}
-
-namespace {
-
-Result<RegistrationReport> register_prepared(const Scan& scan, const PreparedPhoto& prepared,
                                              const RegisterInputs& in) {
   const Photo* photo = &prepared.photo;
   const std::optional<RigConfig>& rig = in.rig;
@@ -173,6 +158,14 @@ Result<RegistrationReport> register_prepared(const Scan& scan, const PreparedPho
 }
 
 }  // namespace
+
+Result<RegistrationReport> register_with_rig(const Scan& scan, const Photo& photo,
+                                             const RegisterInputs& in) {
+  const PreparedPhoto prepared = prepare(photo, in);
+  auto rep = register_prepared(scan, prepared, in);
+  if (rep) restore_lens(prepared, *rep);
+  return rep;
+}
 
 Result<RegistrationReport> register_and_write(const Scan& scan, const Photo& photo_in,
                                               const RegisterInputs& in,
