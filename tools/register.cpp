@@ -86,13 +86,7 @@ PreparedPhoto prepare(const Photo& photo, const RegisterInputs& in) {
   cv::Mat ideal;  // a new image: photo.bgr's pixels are shared with the caller's
   cv::undistort(photo.bgr, ideal, K, dist, K);
   p.photo.bgr = ideal;
-  TsaiCamera pin;
-  pin.width = lens.width;
-  pin.height = lens.height;
-  pin.f = lens.K(1, 1);
-  pin.sx = lens.K(0, 0) / lens.K(1, 1);
-  pin.cx = lens.K(0, 2);
-  pin.cy = lens.K(1, 2);
+  TsaiCamera pin = radial.camera;  // the same camera matrix, without its distortion
   pin.kappa1 = 0;
   p.intrinsics = pin;
   p.lens = lens;
