@@ -172,6 +172,7 @@ int Scene::build_node(int first, int count) {
   const int right = build_node(mid, first + count - mid);
   nodes_[index].left = left;
   nodes_[index].right = right;
+  nodes_[index].axis = axis;
   return index;
 }
 
@@ -219,8 +220,16 @@ bool Scene::hit_prim(const Primitive& p, const Vec3& o, const Vec3& d, float tma
       return true;
     }
     case Shape::kBox: {
-      const Vec3 lo_o = p.ax.transpose() * (o - p.o);
-      const Vec3 lo_d = p.ax.transpose() * d;
+      // The ray in the box's own frame. The dot products with its axes are
+      // written out: an Eigen product here is a function call per ray in a
+      // sanitiser build, where it was a third of every rendering.
+      const Vec3 rel = o - p.o;
+      Vec3 lo_o, lo_d;
+      for (int k = 0; k < 3; ++k) {
+        const float a0 = p.ax(0, k), a1 = p.ax(1, k), a2 = p.ax(2, k);
+        lo_o[k] = a0 * rel[0] + a1 * rel[1] + a2 * rel[2];
+        lo_d[k] = a0 * d[0] + a1 * d[1] + a2 * d[2];
+      }
       float t0 = -1e30f, t1 = 1e30f;
       int axis0 = 0, axis1 = 0;
       for (int k = 0; k < 3; ++k) {
@@ -345,6 +354,7 @@ bool Scene::traverse(const Vec3& o, const Vec3& d, float tmax, Hit* hit) const {
     if (n.left < 0) {
       for (int i = n.first; i < n.first + n.count; ++i) {
         const Primitive& p = prims[order_[i]];
+        if (!slab(p.lo, p.hi, o, inv, best)) continue;  // cheap: most of a leaf is missed
         if (kAnyHit) {
           if (hit_prim(p, o, d, best, nullptr)) return true;
         } else if (hit_prim(p, o, d, best, hit)) {
@@ -355,8 +365,12 @@ bool Scene::traverse(const Vec3& o, const Vec3& d, float tmax, Hit* hit) const {
         }
       }
     } else if (top + 2 <= 64) {
-      stack[top++] = n.left;
-      stack[top++] = n.right;
+      // The left child holds the lower centres along the axis: a ray going up
+      // that axis meets it first, so it is popped first and its hit prunes
+      // the other side.
+      const bool up = d[n.axis] > 0;
+      stack[top++] = up ? n.right : n.left;
+      stack[top++] = up ? n.left : n.right;
     }
   }
   return any;

@@ -120,6 +120,7 @@ class Scene {
     Vec3 lo, hi;
     int left = -1, right = -1;  // children; -1 for a leaf
     int first = 0, count = 0;   // leaf range in order_
+    int axis = 0;               // the split's axis: rays visit the nearer child first
   };
   int build_node(int first, int count);
   template <bool kAnyHit>
