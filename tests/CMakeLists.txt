@@ -1,21 +1,30 @@
 include(GoogleTest)
 
-# One executable per folder, mirroring the source tree.
+# One executable per folder, mirroring the source tree. Each test case is
+# its own ctest test, except with ONE_PROCESS: then the executable is one
+# test, so that a fixture's SetUpTestSuite (a simulated station) is made once
+# instead of once per case.
 function(scanrig_test name)
-  cmake_parse_arguments(T "" "LABEL" "SOURCES;LIBS;ENVIRONMENT" ${ARGN})
+  cmake_parse_arguments(T "ONE_PROCESS" "LABEL" "SOURCES;LIBS;ENVIRONMENT" ${ARGN})
   add_executable(${name} ${T_SOURCES})
   target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest GTest::gtest_main scanrig_warnings)
   target_compile_definitions(${name} PRIVATE
     SCANRIG_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-  gtest_discover_tests(${name} PROPERTIES LABELS ${T_LABEL} ENVIRONMENT "${T_ENVIRONMENT}"
-                       DISCOVERY_TIMEOUT 60)
+  if(T_ONE_PROCESS)
+    add_test(NAME ${name} COMMAND ${name})
+    set_tests_properties(${name} PROPERTIES LABELS ${T_LABEL} ENVIRONMENT "${T_ENVIRONMENT}"
+                                            TIMEOUT 3600)
+  else()
+    gtest_discover_tests(${name} PROPERTIES LABELS ${T_LABEL} ENVIRONMENT "${T_ENVIRONMENT}"
+                         DISCOVERY_TIMEOUT 60)
+  endif()
 endfunction()
 
 scanrig_test(core_tests LABEL unit
   SOURCES core/test_camera.cpp core/test_ptx.cpp core/test_camera_io.cpp core/test_scan.cpp
           core/test_tsai.cpp
   LIBS scanrig_core)
-scanrig_test(registration_tests LABEL unit
+scanrig_test(registration_tests LABEL unit ONE_PROCESS
   SOURCES core/test_registration.cpp
   LIBS scanrig_core scanrig_sim)
 find_package(TinyGLTF REQUIRED)

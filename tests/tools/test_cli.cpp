@@ -1,6 +1,9 @@
 // The executables as a user runs them: exit codes and messages.
+#include <fcntl.h>
 #include <gtest/gtest.h>
+#include <sys/file.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <array>
 #include <cstdio>
@@ -32,6 +35,38 @@ Result run(const std::string& cmd) {
 }
 
 const std::string kDir = (std::filesystem::temp_directory_path() / "scanrig_cli_station").string();
+
+// Station 1000 with photo 1 alone (of a 12-photo plan), which several tests
+// read and none writes. It is made once per build of scanrig-sim, beside it
+// in the build tree; ctest runs the tests side by side, so a lock makes the
+// others wait for the first. Returns the folder, or "" with the reason.
+std::string shared_station(std::string* why) {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::path(SCANRIG_SIM_BIN).parent_path() / "test-data" / "station1000";
+  const std::string stamp =
+      std::to_string(fs::last_write_time(SCANRIG_SIM_BIN).time_since_epoch().count());
+  fs::create_directories(dir.parent_path());
+  const int fd = ::open((dir.string() + ".lock").c_str(), O_CREAT | O_RDWR | O_CLOEXEC, 0644);
+  if (fd < 0 || ::flock(fd, LOCK_EX) != 0) {
+    *why = dir.string() + ".lock: cannot lock";
+    if (fd >= 0) ::close(fd);
+    return "";
+  }
+  std::string made;
+  std::getline(std::ifstream(dir / "made-by"), made);
+  if (made != stamp) {  // none yet, or from an earlier scanrig-sim
+    fs::remove_all(dir);
+    const Result r = run(std::string(SCANRIG_SIM_BIN) +
+                         " station --seed 1000 --photos 12 --only-photos 1 -o " + dir.string());
+    if (r.code == 0)
+      std::ofstream(dir / "made-by") << stamp << "\n";
+    else
+      *why = "scanrig-sim station: " + r.out;
+  }
+  std::getline(std::ifstream(dir / "made-by"), made);
+  ::close(fd);  // releases the lock
+  return made == stamp ? dir.string() : "";
+}
 
 TEST(Cli, SimStationThenInfoOnEveryFileKind) {
   std::filesystem::remove_all(kDir);
@@ -82,19 +117,19 @@ const std::string kRegDir =
 
 TEST(CliRegister, RegistersAStationPhotoAndReportsIt) {
   std::filesystem::remove_all(kRegDir);
-  Result r = run(std::string(SCANRIG_SIM_BIN) +
-                 " station --seed 1000 --photos 12 --only-photos 1 -o " + kRegDir + "/st");
-  ASSERT_EQ(r.code, 0) << r.out;
-  std::ifstream meta(kRegDir + "/st/photos/01.json");
+  std::string why;
+  const std::string st = shared_station(&why);
+  ASSERT_FALSE(st.empty()) << why;
+  std::ifstream meta(st + "/photos/01.json");
   std::string text((std::istreambuf_iterator<char>(meta)), std::istreambuf_iterator<char>());
   const auto at = text.find("\"pan_deg\":");
   ASSERT_NE(at, std::string::npos);
   const double pan = std::stod(text.substr(at + 10));
-  const std::string base = std::string(SCANRIG_BIN) + " register " + kRegDir + "/st/scan.ptx " +
-                           kRegDir + "/st/photos/01.png --config " + kRegDir + "/st/rig.toml";
-  r = run(base + " --pan-deg " + std::to_string(pan) + " -o " + kRegDir + "/out");
+  const std::string base = std::string(SCANRIG_BIN) + " register " + st + "/scan.ptx " + st +
+                           "/photos/01.png --config " + st + "/rig.toml";
+  Result r = run(base + " --pan-deg " + std::to_string(pan) + " -o " + kRegDir + "/out");
   EXPECT_EQ(r.code, 0) << r.out;
-  EXPECT_FALSE(std::filesystem::exists(kRegDir + "/st/photos/00.png"));  // not asked for
+  EXPECT_FALSE(std::filesystem::exists(st + "/photos/00.png"));  // not asked for
   for (const char* f : {"camera.yml", "report.json", "edges_initial.png", "edges_rescaled.png",
                         "edges_calibrated.png", "matches.png"})
     EXPECT_TRUE(std::filesystem::exists(kRegDir + "/out/" + f)) << f;
@@ -109,11 +144,11 @@ TEST(CliRegister, RegistersAStationPhotoAndReportsIt) {
   r = run(base + " --rect 10,20,-5,4 -o " + kRegDir + "/bad");
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.out.find("--rect"), std::string::npos) << r.out;
-  r = run(std::string(SCANRIG_BIN) + " register " + kRegDir + "/st/scan.ptx " + kRegDir +
-          "/st/photos/01.png --pan-deg 30 -o " + kRegDir + "/bad");
+  r = run(std::string(SCANRIG_BIN) + " register " + st + "/scan.ptx " + st +
+          "/photos/01.png --pan-deg 30 -o " + kRegDir + "/bad");
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.out.find("--config"), std::string::npos) << r.out;
-  r = run(base + " --intrinsics " + kRegDir + "/st/rig.toml -o " + kRegDir + "/bad");
+  r = run(base + " --intrinsics " + st + "/rig.toml -o " + kRegDir + "/bad");
   EXPECT_EQ(r.code, 2) << r.out;
 }
 
@@ -154,23 +189,24 @@ TEST(CliRegister, AKnownLensIsKeptAndOnlyThePoseIsFound) {
   // camera.yml carries the lens as given.
   const std::string dir = kRegDir + "_lens";
   std::filesystem::remove_all(dir);
-  Result r = run(std::string(SCANRIG_SIM_BIN) +
-                 " station --seed 1000 --photos 12 --only-photos 1 -o " + dir + "/st");
-  ASSERT_EQ(r.code, 0) << r.out;
-  auto truth = scanrig::read_truth_json(dir + "/st/truth/01.json");
+  std::filesystem::create_directories(dir);
+  std::string why;
+  const std::string st = shared_station(&why);
+  ASSERT_FALSE(st.empty()) << why;
+  auto truth = scanrig::read_truth_json(st + "/truth/01.json");
   ASSERT_TRUE(truth);
   ASSERT_GT(scanrig::from_opencv(*truth).max_residual_px, 0.5);  // else this tests nothing
   write_intrinsics(dir + "/lens.yml", *truth);
-  r = run(std::string(SCANRIG_BIN) + " register " + dir + "/st/scan.ptx " + dir +
-          "/st/photos/01.png --config " + dir + "/st/rig.toml --intrinsics " + dir +
-          "/lens.yml -o " + dir + "/out");
+  const Result r = run(std::string(SCANRIG_BIN) + " register " + st + "/scan.ptx " + st +
+                       "/photos/01.png --config " + st + "/rig.toml --intrinsics " + dir +
+                       "/lens.yml -o " + dir + "/out");
   ASSERT_EQ(r.code, 0) << r.out;
   EXPECT_NE(r.out.find("undistorted with the given lens"), std::string::npos) << r.out;
   auto cam = scanrig::read_camera_yml(dir + "/out/camera.yml");
   ASSERT_TRUE(cam);
   EXPECT_LT((cam->camera.K - truth->K).norm(), 1e-9);
   for (int i = 0; i < 5; ++i) EXPECT_NEAR(cam->camera.dist[i], truth->dist[i], 1e-12) << i;
-  EXPECT_LT(median_disagreement(dir + "/st/scan.ptx", *truth, cam->camera), 2.0);
+  EXPECT_LT(median_disagreement(st + "/scan.ptx", *truth, cam->camera), 2.0);
 }
 
 TEST(CliRegister, TheRealSpinningLidarFrameEndsWithAClearOutcome) {
@@ -297,10 +333,10 @@ TEST(CliTexture, TexturesAndExportsAndRejectsBadInput) {
 TEST(CliProcess, RegistersEveryPhotoThenTexturesTheStation) {
   const std::string dir = kTexDir + "_process";
   std::filesystem::remove_all(dir);
-  Result r = run(std::string(SCANRIG_SIM_BIN) +
-                 " station --seed 1000 --photos 12 --only-photos 1 -o " + dir + "/st");
-  ASSERT_EQ(r.code, 0) << r.out;
-  r = run(std::string(SCANRIG_BIN) + " process " + dir + "/st -o " + dir + "/out");
+  std::string why;
+  const std::string st = shared_station(&why);
+  ASSERT_FALSE(st.empty()) << why;
+  Result r = run(std::string(SCANRIG_BIN) + " process " + st + " -o " + dir + "/out");
   ASSERT_EQ(r.code, 0) << r.out;
   EXPECT_NE(r.out.find("1 of 1 photo(s) registered"), std::string::npos) << r.out;
   for (const char* f :
