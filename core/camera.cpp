@@ -74,7 +74,9 @@ std::optional<double> TsaiCamera::distorted_radius(double ru) const {
     const double rd_peak = 1.0 / std::sqrt(-3 * kappa1);
     if (ru > rd_peak * (1 + kappa1 * rd_peak * rd_peak)) return std::nullopt;
   }
-  double rd = ru;
+  // Newton from the first-order inverse, which is within (kappa1 ru^2)^2 of
+  // the root and on the side it converges from.
+  double rd = ru / (1 + kappa1 * ru * ru);
   for (int it = 0; it < 50; ++it) {
     const double g = rd * (1 + kappa1 * rd * rd) - ru;
     const double dg = 1 + 3 * kappa1 * rd * rd;
@@ -89,7 +91,7 @@ std::optional<Eigen::Vector2d> TsaiCamera::project(const Eigen::Vector3d& x_lase
   const Eigen::Vector3d xc = R * x_laser + T;
   if (xc.z() <= 1e-9) return std::nullopt;
   const double xu = f * xc.x() / xc.z(), yu = f * xc.y() / xc.z();
-  const double ru = std::hypot(xu, yu);
+  const double ru = std::sqrt(xu * xu + yu * yu);  // no overflow to guard against here
   const auto rd = distorted_radius(ru);
   if (!rd) return std::nullopt;
   const double s = ru > 0 ? *rd / ru : 1.0;

@@ -20,6 +20,19 @@ double since(Clock::time_point t) {
   return std::chrono::duration<double>(Clock::now() - t).count();
 }
 
+// The largest undistorted sensor radius whose image lies within `margin_px`
+// of the photo: no point beyond it lands in the photo. The undistorted
+// radius rd (1 + kappa1 rd^2) grows with the distorted one up to the fold
+// of the cubic (kappa1 < 0), and no radius beyond the fold has an image.
+double max_undistorted_radius(const TsaiCamera& cam, double margin_px) {
+  double rd = 0;
+  for (double u : {-margin_px, cam.width - 1 + margin_px})
+    for (double v : {-margin_px, cam.height - 1 + margin_px})
+      rd = std::max(rd, std::hypot((u - cam.cx) / cam.sx, v - cam.cy));
+  if (cam.kappa1 < 0) rd = std::min(rd, 1.0 / std::sqrt(-3 * cam.kappa1));
+  return rd * (1 + cam.kappa1 * rd * rd);
+}
+
 // Beam angles of the grid's columns and rows, for placing directions in it.
 struct GridAngles {
   double az0 = 0, az_step = 0;  // column c at az0 - c * az_step (clockwise)
@@ -660,11 +673,20 @@ cv::Mat reproject_channel(const Scan& scan, const cv::Mat& photo_bgr, const Tsai
   const cv::Mat ch = channel_of(photo_bgr, channel);
   cv::Mat out = cv::Mat::zeros(scan.rows, scan.cols, CV_8U);
   if (mask) *mask = cv::Mat::zeros(scan.rows, scan.cols, CV_8U);
+  // Most of a frame is outside the photo: cells whose undistorted radius is
+  // beyond the image's are skipped before the distortion (exact: the
+  // radius is monotonic in the distorted one up to the fold).
+  const double ru_max = max_undistorted_radius(cam, 2.0);
   for (int r = 0; r < scan.rows; ++r)
     for (int c = 0; c < scan.cols; ++c) {
       if (!scan.valid(r, c)) continue;
       const cv::Vec3f v = scan.xyz_m(r, c);
-      const auto p = cam.project({v[0], v[1], v[2]});
+      const Eigen::Vector3d X(v[0], v[1], v[2]);
+      const Eigen::Vector3d xc = cam.R * X + cam.T;
+      if (xc.z() <= 1e-9) continue;
+      const double xu = cam.f * xc.x() / xc.z(), yu = cam.f * xc.y() / xc.z();
+      if (xu * xu + yu * yu > ru_max * ru_max) continue;
+      const auto p = cam.project(X);
       if (!p || p->x() < 0 || p->y() < 0 || p->x() > ch.cols - 1.001 || p->y() > ch.rows - 1.001)
         continue;
       const int x0 = int(p->x()), y0 = int(p->y());

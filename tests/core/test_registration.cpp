@@ -151,6 +151,47 @@ TEST_F(Registration, RefusesAPhotoOfAnotherPlace) {
   EXPECT_EQ(accepted, 0);
 }
 
+TEST_F(Registration, ReprojectionSkipsOnlyCellsOutsideThePhoto) {
+  // reproject_channel skips cells beyond the image's undistorted radius
+  // before distorting them; cell for cell it must give what projecting
+  // every cell gives: with no distortion, barrel, and a pincushion strong
+  // enough to fold inside the image.
+  const sim::Station& st = *station_;
+  const sim::Shot& shot = st.shots[1];
+  const TsaiCamera base = from_opencv(shot.truth).camera;
+  const double half_diag = 0.5 * std::hypot(base.width, base.height);
+  for (const double k_r2 : {0.0, 0.08, -0.2, -0.6}) {
+    TsaiCamera cam = base;
+    cam.kappa1 = k_r2 / (half_diag * half_diag);
+    const cv::Mat red = [&] {
+      cv::Mat ch[3];
+      cv::split(shot.image, ch);
+      return ch[2];
+    }();
+    cv::Mat want = cv::Mat::zeros(st.scan.rows, st.scan.cols, CV_8U), want_mask = want.clone();
+    for (int r = 0; r < st.scan.rows; ++r)
+      for (int c = 0; c < st.scan.cols; ++c) {
+        if (!st.scan.valid(r, c)) continue;
+        const cv::Vec3f v = st.scan.xyz_m(r, c);
+        const auto p = cam.project({v[0], v[1], v[2]});
+        if (!p || p->x() < 0 || p->y() < 0 || p->x() > red.cols - 1.001 ||
+            p->y() > red.rows - 1.001)
+          continue;
+        cv::Mat px;
+        cv::getRectSubPix(red, {1, 1}, cv::Point2f(float(p->x()), float(p->y())), px, CV_32F);
+        want.at<uint8_t>(r, c) = cv::saturate_cast<uint8_t>(px.at<float>(0, 0));
+        want_mask.at<uint8_t>(r, c) = 255;
+      }
+    cv::Mat mask;
+    const cv::Mat got = reproject_channel(st.scan, shot.image, cam, 2, &mask);
+    EXPECT_EQ(cv::countNonZero(mask != want_mask), 0) << "kappa1 r^2 " << k_r2;
+    EXPECT_GT(cv::countNonZero(mask), 10000) << "kappa1 r^2 " << k_r2;
+    cv::Mat diff;
+    cv::absdiff(got, want, diff);
+    EXPECT_LE(cv::norm(diff, cv::NORM_INF), 1) << "kappa1 r^2 " << k_r2;  // rounding only
+  }
+}
+
 TEST(Rescale, RecoversAKnownPlanarTransform) {
   // A "photo" made from the reflectance image itself by a known transform:
   // rescaling from a rough rectangle must land on it.
