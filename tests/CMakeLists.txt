@@ -3,7 +3,9 @@ include(GoogleTest)
 # One executable per folder, mirroring the source tree. Each test case is
 # its own ctest test, except with ONE_PROCESS: then the executable is one
 # test, so that a fixture's SetUpTestSuite (a simulated station) is made once
-# instead of once per case.
+# instead of once per case. Such a test is long (one process for every case),
+# so its COST makes ctest start it first rather than last on a fresh tree,
+# where ctest has no timings of its own.
 function(scanrig_test name)
   cmake_parse_arguments(T "ONE_PROCESS" "LABEL" "SOURCES;LIBS;ENVIRONMENT" ${ARGN})
   add_executable(${name} ${T_SOURCES})
@@ -13,7 +15,7 @@ function(scanrig_test name)
   if(T_ONE_PROCESS)
     add_test(NAME ${name} COMMAND ${name})
     set_tests_properties(${name} PROPERTIES LABELS ${T_LABEL} ENVIRONMENT "${T_ENVIRONMENT}"
-                                            TIMEOUT 3600)
+                                            TIMEOUT 3600 COST 1000)
   else()
     gtest_discover_tests(${name} PROPERTIES LABELS ${T_LABEL} ENVIRONMENT "${T_ENVIRONMENT}"
                          DISCOVERY_TIMEOUT 60)
