@@ -923,16 +923,39 @@ double edge_contrast(const Scan& scan, const cv::Mat& refl8, const cv::Mat& vali
   return s0 > 1e-9 ? turned / n / s0 : -1;
 }
 
-// Section 5's matching: each reflectance corner searched by dfd around
-// itself in `rr`, the photo's channel re-projected into the grid by `cam`;
-// the pair is the corner's 3D point and the photo pixel `cam` gives the
-// matched cell.
-std::vector<Correspondence> match_around(const Scan& scan, const cv::Mat& refl8,
-                                         const cv::Mat& valid, const cv::Mat& rr,
+}  // namespace
+
+// The part of the grid that a matching inside `mask` reads: the mask's
+// bounding box grown by more than the reach of the Harris filters, the
+// non-maximum suppression, and the dfd windows with their search, so that
+// every cell of the mask sees in the window what it sees in the whole grid.
+// The window's corner is on an even cell, as gradient_image samples every
+// second cell from the corner. The matching on it is then the matching on
+// the whole grid (test MatchingOnTheWindowIsMatchingOnTheGrid).
+cv::Rect matching_window(const cv::Mat& mask, const MatchOptions& m) {
+  const cv::Rect box = cv::boundingRect(mask);
+  if (box.empty()) return {0, 0, mask.cols, mask.rows};
+  auto gauss = [](double sigma) { return int(std::ceil(4 * sigma)) + 1; };
+  const int reach = gauss(m.harris_presmooth) + 1 + gauss(m.harris_sigma) + m.corner_spacing +
+                    m.template_size + std::max(m.search_radius, m.iterative_radius) + 8;
+  const int x0 = std::max(0, box.x - reach) & ~1, y0 = std::max(0, box.y - reach) & ~1;
+  const int x1 = std::min(mask.cols, box.br().x + reach),
+            y1 = std::min(mask.rows, box.br().y + reach);
+  return {x0, y0, x1 - x0, y1 - y0};
+}
+
+// Section 5's matching (registration.hpp), on `window` of the grid: the
+// corners and pairs are found in window cells and turned into grid cells
+// for their 3D points.
+std::vector<Correspondence> match_around(const Scan& scan, const cv::Mat& refl8_full,
+                                         const cv::Mat& valid, const cv::Mat& rr_full,
                                          const cv::Mat& rr_mask, const TsaiCamera& cam,
-                                         const MatchOptions& m) {
+                                         const MatchOptions& m, cv::Rect window) {
   const int half = m.template_size / 2;
-  const cv::Mat mv = rr_mask & valid;
+  const cv::Mat mv_full = rr_mask & valid;
+  const cv::Rect win = window.empty() ? matching_window(mv_full, m) : window;
+  const cv::Point at = win.tl();  // window cell -> grid cell
+  const cv::Mat refl8 = refl8_full(win), rr = rr_full(win), mv = mv_full(win);
   const cv::Mat g_r = gradient_image(refl8, mv), g_rr = gradient_image(rr, mv);
   const auto c_refl = harris_corners(refl8, mv, m);
   const auto c_rr =
@@ -957,9 +980,10 @@ std::vector<Correspondence> match_around(const Scan& scan, const cv::Mat& refl8,
         for (int dx = -int(rad); dx <= int(rad); ++dx) consider({p.x + dx, p.y + dy});
     }
     Eigen::Vector3d Xp, Xq;
-    if (bq.x < 0 || !cell_point(scan, p, Xp)) continue;
-    const cv::Point2d qs =
-        refine_minimum(bq, best, [&](cv::Point q) { return dfd(g_r, mv, p, g_rr, mv, q, half); });
+    if (bq.x < 0 || !cell_point(scan, p + at, Xp)) continue;
+    // In grid cells, so that the sub-cell position is rounded as on the grid.
+    const cv::Point2d qs = refine_minimum(
+        bq + at, best, [&](cv::Point q) { return dfd(g_r, mv, p, g_rr, mv, q - at, half); });
     if (!cell_point_at(scan, qs, Xq)) continue;
     const auto px = cam.project(Xq);
     if (!px) continue;
@@ -967,6 +991,8 @@ std::vector<Correspondence> match_around(const Scan& scan, const cv::Mat& refl8,
   }
   return next;
 }
+
+namespace {
 
 // Section 5 onward from a first camera and its control points: iterative
 // re-matching on the re-projected red channel, the edge refinement, the

@@ -199,6 +199,19 @@ struct EdgeAgreement {
   double median = -1, mean_capped = -1;
   int edges = 0;
 };
+// Section 5's matching: each reflectance corner inside `rr_mask` (and the
+// scan's valid cells) searched by dfd around itself in `rr`, the photo's
+// channel re-projected into the grid by `cam`; each pair is the corner's 3D
+// point and the photo pixel `cam` gives the matched cell. It runs on
+// `window` of the grid, by default `matching_window`: the photo's view and
+// the reach of the filters around it, which gives what the whole grid gives
+// on a fraction of the cells.
+std::vector<Correspondence> match_around(const Scan& scan, const cv::Mat& reflectance8,
+                                         const cv::Mat& valid, const cv::Mat& rr,
+                                         const cv::Mat& rr_mask, const TsaiCamera& camera,
+                                         const MatchOptions& options, cv::Rect window = {});
+cv::Rect matching_window(const cv::Mat& mask, const MatchOptions& options);
+
 EdgeAgreement edge_agreement(const cv::Mat& reflectance8, const cv::Mat& other8,
                              const cv::Mat& mask);
 // Median distance (reflectance pixels) from the reflectance edges inside

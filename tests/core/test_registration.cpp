@@ -151,6 +151,35 @@ TEST_F(Registration, RefusesAPhotoOfAnotherPlace) {
   EXPECT_EQ(accepted, 0);
 }
 
+TEST_F(Registration, MatchingOnTheWindowIsMatchingOnTheGrid) {
+  // Section 5's matching runs on the photo's view and the reach of its
+  // filters only; pair for pair it must give what the whole grid gives, in
+  // both of its modes (a search around each corner, or corner to corner).
+  const sim::Station& st = *station_;
+  const sim::Shot& shot = st.shots[1];
+  TsaiCamera cam = from_opencv(shot.truth).camera;
+  cam.R = Eigen::AngleAxisd(0.003, Eigen::Vector3d::UnitY()).toRotationMatrix() * cam.R;
+  cv::Mat mask;
+  const cv::Mat rr = reproject_channel(st.scan, shot.image, cam, 2, &mask);
+  const cv::Mat refl8 = st.scan.reflectance_image();
+  const cv::Mat valid = st.scan.valid * 255;
+  const cv::Rect whole(0, 0, st.scan.cols, st.scan.rows);
+  for (const bool corner_to_corner : {false, true}) {
+    SCOPED_TRACE(corner_to_corner ? "corner to corner" : "search around each corner");
+    MatchOptions m;
+    m.iterative_corner_to_corner = corner_to_corner;
+    EXPECT_LT(matching_window(mask & valid, m).area(), whole.area() / 2);
+    const auto a = match_around(st.scan, refl8, valid, rr, mask, cam, m);
+    const auto b = match_around(st.scan, refl8, valid, rr, mask, cam, m, whole);
+    ASSERT_EQ(a.size(), b.size());
+    EXPECT_GT(a.size(), 20u);
+    for (size_t i = 0; i < a.size(); ++i) {
+      EXPECT_EQ(a[i].laser, b[i].laser) << "pair " << i;
+      EXPECT_EQ(a[i].pixel, b[i].pixel) << "pair " << i;
+    }
+  }
+}
+
 TEST_F(Registration, ReprojectionSkipsOnlyCellsOutsideThePhoto) {
   // reproject_channel skips cells beyond the image's undistorted radius
   // before distorting them; cell for cell it must give what projecting
