@@ -40,11 +40,23 @@ int main(int argc, char** argv) {
   int photos = 12;
   uint32_t seed = 1;
   std::string json_path = "bench-rig.json";
-  for (int i = 1; i + 1 < argc; i += 2) {
-    if (!std::strcmp(argv[i], "--line-rate")) rate = std::atof(argv[i + 1]);
-    if (!std::strcmp(argv[i], "--photos")) photos = std::atoi(argv[i + 1]);
-    if (!std::strcmp(argv[i], "--seed")) seed = uint32_t(std::atoi(argv[i + 1]));
-    if (!std::strcmp(argv[i], "--json")) json_path = argv[i + 1];
+  // Each option takes a value; anything else (--help among them) prints the
+  // usage instead of starting a two-minute run.
+  for (int i = 1; i < argc; i += 2) {
+    const bool has_value = i + 1 < argc;
+    if (has_value && !std::strcmp(argv[i], "--line-rate"))
+      rate = std::atof(argv[i + 1]);
+    else if (has_value && !std::strcmp(argv[i], "--photos"))
+      photos = std::atoi(argv[i + 1]);
+    else if (has_value && !std::strcmp(argv[i], "--seed"))
+      seed = uint32_t(std::atoi(argv[i + 1]));
+    else if (has_value && !std::strcmp(argv[i], "--json"))
+      json_path = argv[i + 1];
+    else {
+      std::fprintf(stderr,
+                   "usage: rig_bench [--line-rate HZ] [--photos K] [--seed N] [--json FILE]\n");
+      return 2;
+    }
   }
   const fs::path dir = fs::temp_directory_path() / ("rig-bench-" + std::to_string(::getpid()));
   fs::remove_all(dir);
