@@ -42,6 +42,7 @@ struct Sample {
   int inliers = 0;
   std::string reason;
   double contrast = -1;
+  double turn_deg = -1;  // from the rig's rotation, when the mode gives one
 };
 
 double pct(std::vector<double> v, double q) {
@@ -203,10 +204,15 @@ int main(int argc, char** argv) {
     sim::StationOptions so;
     so.seed = first_seed + k;
     so.photos = photos;
-    so.scene = k % 3 == 2 ? sim::SceneKind::kFarmhouse : sim::SceneKind::kLaboratory;
-    so.mount = k % 4 == 1   ? sim::MountKind::kPortrait
-               : k % 4 == 3 ? sim::MountKind::kSideways
-                            : sim::MountKind::kLandscape;
+    // Scene and mount follow the seed, not the station's place in this run,
+    // so that --first-seed S gives station S as a run from 1000 gives it:
+    // 1002, 1005, ... farmhouse; 1001, 1005, ... portrait; 1003, 1007, ...
+    // sideways.
+    const unsigned idx = so.seed + 2000;  // 1000 -> 3000: multiples of 3 and 4
+    so.scene = idx % 3 == 2 ? sim::SceneKind::kFarmhouse : sim::SceneKind::kLaboratory;
+    so.mount = idx % 4 == 1   ? sim::MountKind::kPortrait
+               : idx % 4 == 3 ? sim::MountKind::kSideways
+                              : sim::MountKind::kLandscape;
     if (multibeam) {  // outdoors, a landscape camera fixed beside the lidar
       so.scene = sim::SceneKind::kFarmhouse;
       so.mount = sim::MountKind::kLandscape;
@@ -279,6 +285,7 @@ int main(int argc, char** argv) {
           s.rms = rep.rms_px;
           s.reason = rep.reason;
           s.contrast = rep.edge_contrast;
+          s.turn_deg = rep.turn_from_rig_deg;
           if (multibeam && rep.exported)
             score(st.scan, shot.truth, rep.exported->camera, s);
           else if (rep.camera)
@@ -348,13 +355,14 @@ int main(int argc, char** argv) {
                              {"coverage", s.coverage},
                              {"rms_px", s.rms},
                              {"inliers", s.inliers},
-                             {"edge_contrast", s.contrast}});
+                             {"edge_contrast", s.contrast},
+                             {"turn_from_rig_deg", s.turn_deg}});
         std::fprintf(stderr,
                      "station %d photo %2d %-4s: %s median %.1f px rot %.2f deg inliers %d cover "
-                     "%.2f rms %.2f edge %.2f%s%s\n",
+                     "%.2f rms %.2f edge %.2f contrast %.2f turn %.1f%s%s\n",
                      so.seed, p, mode.c_str(), s.success ? "ok  " : "FAIL", s.median_px, s.rot_deg,
-                     s.inliers, s.coverage, s.rms, s.edge_mean, s.success ? "" : " -- ",
-                     s.success ? "" : s.reason.c_str());
+                     s.inliers, s.coverage, s.rms, s.edge_mean, s.contrast, s.turn_deg,
+                     s.success ? "" : " -- ", s.success ? "" : s.reason.c_str());
       }
     }
   }

@@ -997,9 +997,11 @@ namespace {
 // Section 5 onward from a first camera and its control points: iterative
 // re-matching on the re-projected red channel, the edge refinement, the
 // report's figures and the quality gate.
+// `rig_rotation` is the rotation the caller's prior gave, if any.
 void finish_from_camera(const Scan& scan, const cv::Mat& refl8, const cv::Mat& valid,
                         const cv::Mat& photo_bgr, const RegistrationOptions& o,
-                        const std::optional<TsaiCamera>& intrinsics, TsaiCamera cam,
+                        const std::optional<TsaiCamera>& intrinsics,
+                        const std::optional<Eigen::Matrix3d>& rig_rotation, TsaiCamera cam,
                         std::vector<Correspondence> final_pts, std::vector<uint8_t> final_mask,
                         RegistrationReport& rep) {
   cv::Mat rmask;
@@ -1070,6 +1072,9 @@ void finish_from_camera(const Scan& scan, const cv::Mat& refl8, const cv::Mat& v
   rep.exported = to_opencv(cam);
   rep.median_edge_after_px = med;
   rep.mean_edge_after_px = agree.mean_capped;
+  if (rig_rotation)
+    rep.turn_from_rig_deg =
+        Eigen::AngleAxisd(cam.R * rig_rotation->transpose()).angle() * 180 / std::numbers::pi;
   {
     std::vector<Correspondence> in;
     for (size_t i = 0; i < final_pts.size(); ++i)
@@ -1090,6 +1095,10 @@ void finish_from_camera(const Scan& scan, const cv::Mat& refl8, const cv::Mat& v
   // 5. Quality gate.
   if (med < 0) {
     rep.reason = "no edges to compare after calibration";
+  } else if (rep.turn_from_rig_deg > o.gate_max_turn_from_rig_deg) {
+    rep.reason = "the camera is turned " + std::to_string(rep.turn_from_rig_deg) +
+                 " deg from where the rig's mount points it (gate " +
+                 std::to_string(o.gate_max_turn_from_rig_deg) + " deg)";
   } else if (rep.inliers < o.gate_min_inliers) {
     rep.reason = "too few inliers (" + std::to_string(rep.inliers) + " < " +
                  std::to_string(o.gate_min_inliers) + ")";
@@ -1237,8 +1246,9 @@ RegistrationReport register_planar(const Scan& scan, const cv::Mat& photo_bgr,
   }
   rep.inlier_mask = cal.inliers;
   rep.inliers = cal.num_inliers;
-  finish_from_camera(scan, refl8, valid, photo_bgr, o, intrinsics, *cal.camera, pts, cal.inliers,
-                     rep);
+  finish_from_camera(scan, refl8, valid, photo_bgr, o, intrinsics,
+                     opt.tsai.prior ? opt.tsai.prior->rotation : std::nullopt, *cal.camera, pts,
+                     cal.inliers, rep);
   rep.times.total_s = since(t_all);
   return rep;
 }
@@ -1308,7 +1318,9 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
     mask[i] = reprojection_error(ps.camera, pts[i]) <= o.ransac.threshold;
     alt.inliers += mask[i];
   }
-  finish_from_camera(scan, refl8, valid, photo_bgr, o, intrinsics, ps.camera, pts, mask, alt);
+  finish_from_camera(scan, refl8, valid, photo_bgr, o, intrinsics,
+                     opt.tsai.prior ? opt.tsai.prior->rotation : std::nullopt, ps.camera, pts, mask,
+                     alt);
   alt.times.pose_search_s = since(t0);
   alt.times.total_s = since(t_all);
   if (alt.success) {

@@ -106,6 +106,12 @@ struct RegistrationOptions {
   double gate_min_edge_contrast = 1.05;
   double gate_sharp_edge_contrast = 1.6;
   double gate_mean_edge_sharp_px = 1.25;
+  // When the caller's prior gives the camera's rotation (a pan angle and the
+  // rig's mount), a camera turned further from it than this fails the gate:
+  // the rig is trusted to this much, as the pose search (about 5 degrees
+  // about x and y) trusts it. Measured: a planar camera 6.7 degrees off the
+  // truth passed the other checks (bench, station 1005).
+  double gate_max_turn_from_rig_deg = 5.0;
 };
 
 // Where the photo is expected in the reflectance image.
@@ -145,6 +151,9 @@ struct RegistrationReport {
   // (edge_contrast in registration.cpp): how sharp a minimum it sits in.
   double edge_contrast = -1;
   double rms_px = 0;
+  // The angle between the camera's rotation and the one the caller's prior
+  // gave (the rig's mount at the pan angle); -1 without one.
+  double turn_from_rig_deg = -1;
   std::vector<IterationReport> iterations;
   struct {
     bool run = false, accepted = false;

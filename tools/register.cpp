@@ -213,6 +213,9 @@ Result<RegistrationReport> register_and_write(const Scan& scan, const Photo& pho
   j["median_edge_distance_px"] = {{"before", rep.median_edge_before_px},
                                   {"after", rep.median_edge_after_px}};
   j["rms_px"] = rep.rms_px;
+  j["inlier_coverage"] = rep.inlier_coverage;
+  j["edge_contrast"] = rep.edge_contrast;
+  if (rep.turn_from_rig_deg >= 0) j["turn_from_rig_deg"] = rep.turn_from_rig_deg;
   nlohmann::json its = nlohmann::json::array();
   for (const auto& it : rep.iterations)
     its.push_back({{"matches", it.matches},

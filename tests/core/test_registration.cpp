@@ -74,7 +74,32 @@ TEST_F(Registration, FindsTheTrueCameraFromThePanAngle) {
     EXPECT_GE(rep.iterations.size(), 2u);
     EXPECT_FALSE(rep.rescale.history.empty());
     EXPECT_LE(rep.exported->max_residual_px, 0.05);
+    EXPECT_GE(rep.turn_from_rig_deg, 0);
+    EXPECT_LT(rep.turn_from_rig_deg, 5) << "the rig's mount is off by a few degrees at most";
   }
+}
+
+TEST_F(Registration, RefusesACameraTurnedFarFromWhereTheRigPointsIt) {
+  // The photo placed where it is, but the rig's mount said to point 8
+  // degrees to the side: the right camera contradicts the rig, and the gate
+  // says so rather than trust either.
+  const sim::Station& st = *station_;
+  const sim::Shot& shot = st.shots[1];
+  const auto place = predict_placement(st.scan, shot.image.size(), st.nominal.camera.focal_px,
+                                       st.nominal.mount, shot.pan_deg);
+  ASSERT_TRUE(place);
+  RegistrationOptions ro = with_rig_prior(st, shot.pan_deg);
+  const Eigen::Matrix3d turn =
+      Eigen::AngleAxisd(8 * M_PI / 180, Eigen::Vector3d::UnitY()).toRotationMatrix();
+  ro.tsai.prior->rotation = turn * *ro.tsai.prior->rotation;
+  ro.pose_search_fallback = false;
+  const RegistrationReport rep = register_photo(st.scan, shot.image, *place, ro);
+  EXPECT_FALSE(rep.success);
+  ASSERT_TRUE(rep.camera) << rep.reason;
+  EXPECT_LT(median_error(st.scan, shot.truth, *rep.camera), 2.0) << "the camera is right";
+  EXPECT_NEAR(rep.turn_from_rig_deg, 8, 3);
+  EXPECT_NE(rep.reason.find("from where the rig's mount points it"), std::string::npos)
+      << rep.reason;
 }
 
 TEST_F(Registration, EdgeRefinementPullsAnOffCameraBackAtThePhotosResolution) {
