@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cmath>
 #include <functional>
+#include <limits>
 #include <numbers>
 #include <opencv2/imgproc.hpp>
 #include <optional>
@@ -402,8 +403,11 @@ namespace {
 // across the edge (a parabola through the gradient magnitude at -1, 0, +1
 // cell along the gradient). Edges on depth jumps are left out: there the
 // photo sees the silhouette from another centre than the scanner's.
+// With `along`, also the point a cell further along each edge (NaN where the
+// surface does not reach it), which gives the edge's direction in a photo.
 std::vector<Eigen::Vector3d> edge_points_3d(const Scan& scan, const cv::Mat& refl8,
-                                            const cv::Mat& mask) {
+                                            const cv::Mat& mask,
+                                            std::vector<Eigen::Vector3d>* along = nullptr) {
   const cv::Mat er = auto_canny(refl8, 0.10, 0.5);
   cv::Mat gx, gy, mag;
   smoothed_gradient(refl8, 1.2, gx, gy, mag);
@@ -434,7 +438,14 @@ std::vector<Eigen::Vector3d> edge_points_3d(const Scan& scan, const cv::Mat& ref
       if (mp >= 0 && mm >= 0 && mp + mm - 2 * m0 < -1e-9)
         t = std::clamp(0.5 * (mm - mp) / (mp + mm - 2 * m0), -0.5, 0.5);
       Eigen::Vector3d X;
-      if (cell_point_at(scan, {c + t * nx, r + t * ny}, X)) out.push_back(X);
+      if (!cell_point_at(scan, {c + t * nx, r + t * ny}, X)) continue;
+      out.push_back(X);
+      if (along) {
+        Eigen::Vector3d Y;
+        if (!cell_point_at(scan, {c + t * nx - ny, r + t * ny + nx}, Y))
+          Y.setConstant(std::numeric_limits<double>::quiet_NaN());
+        along->push_back(Y);
+      }
     }
   return out;
 }
@@ -470,6 +481,86 @@ struct PhotoEdgeMap {
   }
 };
 
+// The same, one distance map per edge orientation: four maps, centred on
+// normals at 0, 45, 90 and 135 degrees (modulo 180), each holding the edges
+// within 45 degrees of its centre. A reflectance edge is looked up in the
+// map nearest its normal, so it is measured to the nearest photo edge that
+// runs within at least 22.5 degrees of its own way. Texture (grass, cloud,
+// brickwork) has edges every way and no longer attracts an edge from
+// anywhere (oriented chamfer matching). Four full-size maps, not finer
+// ones: each distance transform costs about 25 ms on a 1536 x 1024 photo.
+struct OrientedPhotoEdgeMap {
+  static constexpr int kBins = 4;
+  std::array<cv::Mat, kBins> dist;  // CV_32F, in map pixels
+  double scale = 1;
+  OrientedPhotoEdgeMap(const cv::Mat& photo_bgr, double pixels_per_cell, double map_scale)
+      : scale(map_scale) {
+    cv::Mat red = channel_of(photo_bgr, 2), small, smooth;
+    if (scale < 1)
+      cv::resize(red, small, cv::Size(), scale, scale, cv::INTER_AREA);
+    else
+      small = red;
+    cv::GaussianBlur(small, smooth, cv::Size(0, 0), std::max(0.5, 0.5 * pixels_per_cell * scale));
+    const cv::Mat edges = auto_canny(smooth, 0.10, 0.5);
+    cv::Mat gx, gy, mag;
+    smoothed_gradient(smooth, 1.2, gx, gy, mag);
+    std::array<cv::Mat, kBins> in_bin;
+    for (auto& m : in_bin) m = cv::Mat(edges.size(), CV_8U, cv::Scalar(255));
+    for (int r = 0; r < edges.rows; ++r)
+      for (int c = 0; c < edges.cols; ++c) {
+        if (!edges.at<uint8_t>(r, c)) continue;
+        // In eighths of 180 degrees; map m holds eighths 2m - 2 ... 2m + 1.
+        const int f =
+            std::min(7, int(half_turn(std::atan2(gy.at<float>(r, c), gx.at<float>(r, c))) /
+                            std::numbers::pi * 8));
+        for (int m = 0; m < kBins; ++m)
+          if ((f - (2 * m - 2) + 8) % 8 < 4) in_bin[m].at<uint8_t>(r, c) = 0;
+      }
+    for (int m = 0; m < kBins; ++m)
+      cv::distanceTransform(in_bin[m], dist[m], cv::DIST_L2, cv::DIST_MASK_PRECISE);
+  }
+  static double half_turn(double angle_rad) {  // modulo 180 degrees, in [0, pi)
+    const double a = std::fmod(angle_rad, std::numbers::pi);
+    return a < 0 ? a + std::numbers::pi : a;
+  }
+  // The map for a normal direction: the nearest centre.
+  static int bin_of(double angle_rad) {
+    return int(std::lround(half_turn(angle_rad) / std::numbers::pi * kBins)) % kBins;
+  }
+  // In photo pixels, capped; a point outside the photo costs the cap.
+  double distance(const Eigen::Vector2d& photo_px, int bin, double cap) const {
+    const double x = photo_px.x() * scale, y = photo_px.y() * scale;
+    const cv::Mat& d = dist[bin];
+    if (!(x >= 0 && y >= 0 && x < d.cols - 1 && y < d.rows - 1)) return cap;
+    return std::min(bilinear(d, x, y) / scale, cap);
+  }
+};
+
+// Reflectance edge points inside `mask` (edge_points_3d), at most about
+// `max_points` of them evenly, each with the bin of its normal in the photo
+// as `cam` sees it; edges whose direction is unknown are left out.
+struct OrientedEdges {
+  std::vector<Eigen::Vector3d> X;
+  std::vector<int> bin;
+};
+OrientedEdges oriented_edge_points(const Scan& scan, const cv::Mat& refl8, const cv::Mat& mask,
+                                   const TsaiCamera& cam, size_t max_points) {
+  std::vector<Eigen::Vector3d> along;
+  const std::vector<Eigen::Vector3d> all = edge_points_3d(scan, refl8, mask, &along);
+  OrientedEdges out;
+  const double every = std::max(1.0, double(all.size()) / double(max_points));
+  for (double i = 0; i < all.size(); i += every) {
+    const size_t k = size_t(i);
+    const auto p = cam.project(all[k]);
+    const auto q = along[k].allFinite() ? cam.project(along[k]) : std::nullopt;
+    if (!p || !q || (*q - *p).norm() < 1e-6) continue;
+    const Eigen::Vector2d t = *q - *p;
+    out.X.push_back(all[k]);
+    out.bin.push_back(OrientedPhotoEdgeMap::bin_of(std::atan2(t.x(), -t.y())));  // the normal
+  }
+  return out;
+}
+
 EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv::Mat& valid,
                                const cv::Mat& photo_bgr, const TsaiCamera& cam, bool refine_focal,
                                bool refine_kappa = false) {
@@ -479,15 +570,17 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv:
   cv::Mat seen;
   reproject_channel(scan, photo_bgr, cam, 2, &seen);
   cv::erode(seen & valid, seen, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(5, 5)));
-  const std::vector<Eigen::Vector3d> X = edge_points_3d(scan, refl8, seen);
+  const OrientedEdges oe =
+      oriented_edge_points(scan, refl8, seen, cam, std::numeric_limits<size_t>::max());
+  const auto& X = oe.X;
+  const auto& bin = oe.bin;
   out.edges = static_cast<int>(X.size());
   if (X.size() < 100) {
     out.message = "too few reflectance edges in view";
     return out;
   }
-  const PhotoEdgeMap edges(photo_bgr, photo_pixels_per_cell(scan, cam), 1.0);
-  const double ppc = edges.ppc;
-  auto dt = [&](const Eigen::Vector2d& p, double cap) { return edges.distance(p, cap); };
+  const double ppc = photo_pixels_per_cell(scan, cam);
+  const OrientedPhotoEdgeMap edges(photo_bgr, ppc, 1.0);
   const double r2 =
       0.25 * (double(photo_bgr.cols) * photo_bgr.cols + double(photo_bgr.rows) * photo_bgr.rows);
   // Parameters: a rotation vector applied before R, a change of T, the log
@@ -506,9 +599,9 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv:
   };
   auto cost_of = [&](const TsaiCamera& c, double cap) {
     double s = 0;
-    for (const auto& P : X) {
-      const auto p = c.project(P);
-      s += p ? dt(*p, cap) : cap;
+    for (size_t i = 0; i < X.size(); ++i) {
+      const auto p = c.project(X[i]);
+      s += p ? edges.distance(*p, bin[i], cap) : cap;
     }
     return s / X.size();
   };
@@ -522,7 +615,7 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv:
       Eigen::VectorXd r(X.size());
       for (size_t i = 0; i < X.size(); ++i) {
         const auto p = c.project(X[i]);
-        r(i) = p ? dt(*p, cap) : cap;
+        r(i) = p ? edges.distance(*p, bin[i], cap) : cap;
       }
       return r;
     };
@@ -554,20 +647,19 @@ PoseSearch search_pose_on_edges(const Scan& scan, const cv::Mat& refl8, const cv
   wide.f = initial.f / std::max(1.0, widen);
   cv::Mat seen;
   reproject_channel(scan, photo_bgr, wide, 2, &seen);
-  std::vector<Eigen::Vector3d> X = edge_points_3d(scan, refl8, seen & valid);
+  // Each edge's direction in the photo from the starting camera (the search
+  // turns it by a few degrees at most); an even subset of 3000 is as good a
+  // score and faster.
+  const OrientedEdges oe = oriented_edge_points(scan, refl8, seen & valid, initial, 3000);
+  const auto& X = oe.X;
+  const auto& bin = oe.bin;
   if (X.size() < 100) {
     out.message = "too few reflectance edges near the camera's view";
     return out;
   }
-  if (X.size() > 3000) {  // an even subset is as good a score and faster
-    std::vector<Eigen::Vector3d> sub;
-    const double step = double(X.size()) / 3000;
-    for (double i = 0; i < X.size(); i += step) sub.push_back(X[size_t(i)]);
-    X.swap(sub);
-  }
   out.edges = static_cast<int>(X.size());
   const double ppc = photo_pixels_per_cell(scan, initial);
-  const PhotoEdgeMap coarse(photo_bgr, ppc, std::min(1.0, 2.0 / ppc));
+  const OrientedPhotoEdgeMap coarse(photo_bgr, ppc, std::min(1.0, 2.0 / ppc));
   constexpr double kDeg = std::numbers::pi / 180;
   auto camera_at = [&](double yaw, double pitch, double roll, double log_f) {
     TsaiCamera c = initial;
@@ -582,9 +674,9 @@ PoseSearch search_pose_on_edges(const Scan& scan, const cv::Mat& refl8, const cv
   };
   auto score = [&](const TsaiCamera& c, double cap) {
     double sum = 0;
-    for (const auto& P : X) {
-      const auto p = c.project(P);
-      sum += p ? coarse.distance(*p, cap) : cap;
+    for (size_t i = 0; i < X.size(); ++i) {
+      const auto p = c.project(X[i]);
+      sum += p ? coarse.distance(*p, bin[i], cap) : cap;
     }
     return sum / X.size();
   };

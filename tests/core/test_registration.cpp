@@ -122,6 +122,37 @@ TEST_F(Registration, EdgeRefinementPullsAnOffCameraBackAtThePhotosResolution) {
   }
 }
 
+TEST_F(Registration, ThePoseSearchFindsTheCameraFromTheRigsNominalOne) {
+  // From the rig's nominal camera, tens of pixels off: on the photo, and on
+  // photo 1 under a grating of thick diagonal lines, texture with an edge
+  // near every reflectance edge. Each edge is measured to photo edges of its
+  // own direction, so the grating reaches only the diagonal ones (measuring
+  // to edges of any direction, the search ended 108 px off there).
+  const sim::Station& st = *station_;
+  for (const auto& [k, grating] : {std::pair{1, false}, {2, false}, {1, true}}) {
+    const sim::Shot& shot = st.shots[k];
+    cv::Mat photo = shot.image.clone();
+    if (grating)
+      for (int d = -photo.rows; d < photo.cols; d += 12)
+        cv::line(photo, {d, 0}, {d + photo.rows, photo.rows}, cv::Scalar(0, 0, 0), 3);
+    const Eigen::Isometry3d pose = camera_from_laser(shot.pan_deg, st.nominal.mount);
+    TsaiCamera nominal;
+    nominal.width = photo.cols;
+    nominal.height = photo.rows;
+    nominal.f = st.nominal.camera.focal_px;
+    nominal.cx = (nominal.width - 1) / 2.0;
+    nominal.cy = (nominal.height - 1) / 2.0;
+    nominal.R = pose.linear();
+    nominal.T = pose.translation();
+    ASSERT_GT(median_error(st.scan, shot.truth, nominal), 20) << "photo " << k;
+    const PoseSearch ps = search_pose_on_edges(st.scan, photo, nominal);
+    EXPECT_EQ(ps.message, "ok");
+    EXPECT_LT(ps.score_after_px, ps.score_before_px);
+    EXPECT_LT(median_error(st.scan, shot.truth, ps.camera), 3.0)
+        << "photo " << k << (grating ? " with the grating" : "");
+  }
+}
+
 TEST_F(Registration, APhotoOverTheFramesGapIsPlacedBesideItsCentre) {
   // A 333-degree frame: the last photo of the plan reaches past the last
   // column into the unscanned gap. Its far edge must stay to the right of
