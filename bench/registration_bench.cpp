@@ -24,6 +24,7 @@
 #include <vector>
 
 #include "core/camera_io.hpp"
+#include "core/memory.hpp"
 #include "core/photo.hpp"
 #include "core/ptx.hpp"
 #include "core/registration.hpp"
@@ -157,6 +158,7 @@ void real_rows(const std::string& dir, const std::vector<std::string>& modes, nl
 }  // namespace
 
 int main(int argc, char** argv) {
+  scanrig::keep_freed_image_memory();  // core/memory.hpp
   int stations = 30, photos = 12;
   std::string modes_arg = "rect,pan,none", json_path = "bench-registration.json";
   bool paper_ransac = false;  // --ransac paper: 5 trials, a third of the pairs, 15 px (section 3.2)

@@ -11,6 +11,7 @@ add_library(scanrig_core
   mesh.cpp
   texture.cpp
   crc32.cpp
+  memory.cpp
 )
 target_include_directories(scanrig_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(scanrig_core

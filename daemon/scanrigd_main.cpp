@@ -9,6 +9,7 @@
 #include <cstdio>
 #include <cstdlib>
 
+#include "core/memory.hpp"
 #include "daemon/daemon.hpp"
 
 namespace {
@@ -17,6 +18,7 @@ void on_signal(int) { g_stop = true; }
 }  // namespace
 
 int main(int argc, char** argv) {
+  scanrig::keep_freed_image_memory();  // core/memory.hpp
   CLI::App app{
       "scanrigd: drives the scanner and the camera, takes a photo at each planned pan position, "
       "registers and blends the photos as the scan lines arrive (docs/daemon.md)"};

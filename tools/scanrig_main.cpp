@@ -2,11 +2,13 @@
 #include <CLI/CLI.hpp>
 #include <iostream>
 
+#include "core/memory.hpp"
 #include "tools/info.hpp"
 #include "tools/register.hpp"
 #include "tools/texture.hpp"
 
 int main(int argc, char** argv) {
+  scanrig::keep_freed_image_memory();  // core/memory.hpp
   CLI::App app{"scanrig: offline registration, texturing and inspection of rig data"};
   app.require_subcommand(1);
   app.set_version_flag("--version", "scanrig " SCANRIG_VERSION);
