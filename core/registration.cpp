@@ -456,22 +456,28 @@ double photo_pixels_per_cell(const Scan& scan, const TsaiCamera& cam) {
   return cam.f * std::sqrt(std::abs(ga.az_step * ga.el_step));
 }
 
-// The distance from any photo pixel to the photo's nearest edge, the photo
-// first smoothed to about the scan's cell, so that its edges are the ones a
-// scan of that resolution can show; kept at `scale` of the photo's size.
+// The photo's red channel at `scale` of its size, smoothed to about the
+// scan's cell, so that its edges are the ones a scan of that resolution can
+// show.
+cv::Mat red_at_cell_scale(const cv::Mat& photo_bgr, double pixels_per_cell, double scale) {
+  cv::Mat red = channel_of(photo_bgr, 2), small, smooth;
+  if (scale < 1)
+    cv::resize(red, small, cv::Size(), scale, scale, cv::INTER_AREA);
+  else
+    small = red;
+  cv::GaussianBlur(small, smooth, cv::Size(0, 0), std::max(0.5, 0.5 * pixels_per_cell * scale));
+  return smooth;
+}
+
+// The distance from any photo pixel to the photo's nearest edge
+// (red_at_cell_scale), kept at `scale` of the photo's size.
 struct PhotoEdgeMap {
   cv::Mat dist;  // CV_32F, in map pixels
   double scale = 1, ppc = 1;
   PhotoEdgeMap(const cv::Mat& photo_bgr, double pixels_per_cell, double map_scale)
       : scale(map_scale), ppc(pixels_per_cell) {
-    cv::Mat red = channel_of(photo_bgr, 2), small, smooth;
-    if (scale < 1)
-      cv::resize(red, small, cv::Size(), scale, scale, cv::INTER_AREA);
-    else
-      small = red;
-    cv::GaussianBlur(small, smooth, cv::Size(0, 0), std::max(0.5, 0.5 * ppc * scale));
-    cv::distanceTransform(auto_canny(smooth, 0.10, 0.5) == 0, dist, cv::DIST_L2,
-                          cv::DIST_MASK_PRECISE);
+    cv::distanceTransform(auto_canny(red_at_cell_scale(photo_bgr, ppc, scale), 0.10, 0.5) == 0,
+                          dist, cv::DIST_L2, cv::DIST_MASK_PRECISE);
   }
   // In photo pixels, capped; a point outside the photo costs the cap.
   double distance(const Eigen::Vector2d& photo_px, double cap) const {
@@ -495,12 +501,7 @@ struct OrientedPhotoEdgeMap {
   double scale = 1;
   OrientedPhotoEdgeMap(const cv::Mat& photo_bgr, double pixels_per_cell, double map_scale)
       : scale(map_scale) {
-    cv::Mat red = channel_of(photo_bgr, 2), small, smooth;
-    if (scale < 1)
-      cv::resize(red, small, cv::Size(), scale, scale, cv::INTER_AREA);
-    else
-      small = red;
-    cv::GaussianBlur(small, smooth, cv::Size(0, 0), std::max(0.5, 0.5 * pixels_per_cell * scale));
+    const cv::Mat smooth = red_at_cell_scale(photo_bgr, pixels_per_cell, scale);
     const cv::Mat edges = auto_canny(smooth, 0.10, 0.5);
     cv::Mat gx, gy, mag;
     smoothed_gradient(smooth, 1.2, gx, gy, mag);
