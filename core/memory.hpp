@@ -8,7 +8,7 @@ namespace scanrig {
 // temporaries) by the dozen; with glibc's defaults each of them is a fresh
 // mapping that the kernel zeroes page by page when it is first touched,
 // which measured 15 % of a registration (docs/development.md). The peak
-// does not change: what is kept is what the peak already used. Returns
+// rose 3.5 %: what is kept is mostly what the peak already used. Returns
 // false where the C library does not offer it (non-glibc): nothing changes.
 bool keep_freed_image_memory();
 
