@@ -44,6 +44,8 @@ struct Sample {
   std::string reason;
   double contrast = -1;
   double turn_deg = -1;  // from the rig's rotation, when the mode gives one
+  double edge_fit = -1;
+  nlohmann::json candidates = nlohmann::json::array();  // each camera weighed, against the truth
 };
 
 double pct(std::vector<double> v, double q) {
@@ -288,6 +290,22 @@ int main(int argc, char** argv) {
           s.reason = rep.reason;
           s.contrast = rep.edge_contrast;
           s.turn_deg = rep.turn_from_rig_deg;
+          s.edge_fit = rep.edge_fit_px;
+          for (const auto& c : multibeam ? decltype(rep.candidates){} : rep.candidates) {
+            Sample t;
+            if (c.camera) score(st.scan, shot.truth, *c.camera, t);
+            s.candidates.push_back({{"source", c.source},
+                                    {"success", c.success},
+                                    {"median_px", t.median_px},
+                                    {"inliers", c.inliers},
+                                    {"coverage", c.inlier_coverage},
+                                    {"rms_px", c.rms_px},
+                                    {"edge_contrast", c.edge_contrast},
+                                    {"edge_mean_px", c.mean_edge_px},
+                                    {"edge_fit_px", c.edge_fit_px},
+                                    {"turn_from_rig_deg", c.turn_from_rig_deg},
+                                    {"reason", c.reason}});
+          }
           if (multibeam && rep.exported)
             score(st.scan, shot.truth, rep.exported->camera, s);
           else if (rep.camera)
@@ -330,12 +348,22 @@ int main(int argc, char** argv) {
               Sample a, b;
               score(st.scan, shot.truth, nom, a);
               score(st.scan, shot.truth, ps.camera, b);
+              const double secs =
+                  std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
+              // Both cameras on one measure: the oriented edge distance over
+              // the edges each sees.
+              const double fit_ps =
+                  refine_on_edges(st.scan, shot.image, ps.camera, false).mean_before_px;
+              const double fit_rep =
+                  rep.camera
+                      ? refine_on_edges(st.scan, shot.image, *rep.camera, false).mean_before_px
+                      : -1;
               std::fprintf(
                   stderr,
                   "  pose search from the nominal camera: %.1f -> %.2f px (score %.2f -> %.2f, "
-                  "%.2f s)\n",
-                  a.median_px, b.median_px, ps.score_before_px, ps.score_after_px,
-                  std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count());
+                  "%.2f s); edge fit %.3f, the registration's %.3f\n",
+                  a.median_px, b.median_px, ps.score_before_px, ps.score_after_px, secs, fit_ps,
+                  fit_rep);
             }
             std::fprintf(stderr,
                          "  first-matching inliers vs truth: n %zu median |e| %.2f px, median dx "
@@ -358,7 +386,9 @@ int main(int argc, char** argv) {
                              {"rms_px", s.rms},
                              {"inliers", s.inliers},
                              {"edge_contrast", s.contrast},
-                             {"turn_from_rig_deg", s.turn_deg}});
+                             {"turn_from_rig_deg", s.turn_deg},
+                             {"edge_fit_px", s.edge_fit},
+                             {"candidates", s.candidates}});
         std::fprintf(stderr,
                      "station %d photo %2d %-4s: %s median %.1f px rot %.2f deg inliers %d cover "
                      "%.2f rms %.2f edge %.2f contrast %.2f turn %.1f%s%s\n",
@@ -373,14 +403,14 @@ int main(int argc, char** argv) {
       "%d x %d photos%s)\n",
       stations, photos, multibeam ? "64-beam lidar, outdoors" : "LMS-Z210", scan_size.width,
       scan_size.height, photo_size.width, photo_size.height, multibeam ? ", lens given" : "");
-  std::printf("%-5s %6s %6s %6s %7s %7s %7s %7s %7s %6s | %5s %5s %5s %5s %5s %5s\n", "mode",
+  std::printf("%-5s %6s %6s %6s %7s %7s %7s %7s %7s %6s | %5s %5s %5s %5s %5s %5s %5s\n", "mode",
               "gate", "<2px", "wrong", "med px", "med ok", "p95 px", "rot deg", "ctr m", "edge",
-              "resc", "match", "calib", "iter", "edge", "total");
+              "resc", "match", "calib", "iter", "edge", "pose", "total");
   nlohmann::json summary = nlohmann::json::object();
   for (const std::string& mode : modes) {
     const auto& v = results[mode];
     if (v.empty()) continue;
-    std::vector<double> med, med_ok, p95, rot, ctr, edge, tr, tm, tc, ti, te, tt;
+    std::vector<double> med, med_ok, p95, rot, ctr, edge, tr, tm, tc, ti, te, tp, tt;
     int ok = 0, good = 0, under2 = 0, wrong = 0;
     for (const Sample& s : v) {
       ok += s.success;
@@ -398,15 +428,16 @@ int main(int argc, char** argv) {
       tc.push_back(s.times.calibration_s);
       ti.push_back(s.times.iterative_s);
       te.push_back(s.times.edge_refine_s);
+      tp.push_back(s.times.pose_search_s);
       tt.push_back(s.times.total_s);
     }
     const double n = double(v.size());
     std::printf(
         "%-5s %5.0f%% %5.0f%% %6d %7.2f %7.2f %7.2f %7.2f %7.3f %6.2f | %5.2f %5.2f %5.2f %5.2f "
-        "%5.2f %5.2f\n",
+        "%5.2f %5.2f %5.2f\n",
         mode.c_str(), 100 * ok / n, 100 * under2 / n, wrong, pct(med, 0.5), pct(med_ok, 0.5),
         pct(p95, 0.5), pct(rot, 0.5), pct(ctr, 0.5), pct(edge, 0.5), pct(tr, 0.5), pct(tm, 0.5),
-        pct(tc, 0.5), pct(ti, 0.5), pct(te, 0.5), pct(tt, 0.5));
+        pct(tc, 0.5), pct(ti, 0.5), pct(te, 0.5), pct(tp, 0.5), pct(tt, 0.5));
     summary[mode] = {{"photos", v.size()},
                      {"success_rate", ok / n},
                      {"under_2px_rate", under2 / n},
@@ -425,6 +456,7 @@ int main(int argc, char** argv) {
                        {"calibration", pct(tc, 0.5)},
                        {"iterative", pct(ti, 0.5)},
                        {"edge_refinement", pct(te, 0.5)},
+                       {"pose_search", pct(tp, 0.5)},
                        {"total", pct(tt, 0.5)}}}};
   }
   std::printf(

@@ -399,18 +399,28 @@ cv::Mat warp_to_reflectance(const cv::Mat& photo1, const PlanarTransform& t, cv:
 
 namespace {
 
+// The reflectance image's edges and gradient, which every edge fit of a
+// registration starts from.
+struct ReflectanceEdgeMaps {
+  cv::Mat edges, gx, gy, mag;  // Canny and the smoothed gradient
+};
+ReflectanceEdgeMaps reflectance_edge_maps(const cv::Mat& refl8) {
+  ReflectanceEdgeMaps m;
+  m.edges = auto_canny(refl8, 0.10, 0.5);
+  smoothed_gradient(refl8, 1.2, m.gx, m.gy, m.mag);
+  return m;
+}
+
 // Reflectance edges as 3D points, each placed at its sub-cell position
 // across the edge (a parabola through the gradient magnitude at -1, 0, +1
 // cell along the gradient). Edges on depth jumps are left out: there the
 // photo sees the silhouette from another centre than the scanner's.
 // With `along`, also the point a cell further along each edge (NaN where the
 // surface does not reach it), which gives the edge's direction in a photo.
-std::vector<Eigen::Vector3d> edge_points_3d(const Scan& scan, const cv::Mat& refl8,
+std::vector<Eigen::Vector3d> edge_points_3d(const Scan& scan, const ReflectanceEdgeMaps& maps,
                                             const cv::Mat& mask,
                                             std::vector<Eigen::Vector3d>* along = nullptr) {
-  const cv::Mat er = auto_canny(refl8, 0.10, 0.5);
-  cv::Mat gx, gy, mag;
-  smoothed_gradient(refl8, 1.2, gx, gy, mag);
+  const cv::Mat &er = maps.edges, &gx = maps.gx, &gy = maps.gy, &mag = maps.mag;
   auto at = [&](double x, double y) {
     const int x0 = int(std::floor(x)), y0 = int(std::floor(y));
     if (x0 < 0 || y0 < 0 || x0 + 1 >= mag.cols || y0 + 1 >= mag.rows) return -1.0;
@@ -537,6 +547,48 @@ struct OrientedPhotoEdgeMap {
   }
 };
 
+// One registration's edge maps, built on first use and shared by every
+// refinement, search and comparison in it. The photo's full-size oriented
+// maps (four distance transforms of the whole photo, most of a
+// refinement's cost) are built for the first camera's scale (the photo
+// smoothed to its scan cell); the later cameras' focal lengths differ from
+// it by a few per cent. The reflectance edges and gradient (about 20 ms on
+// the paper's grid) are those of the one feature image the registration
+// works on, rebuilt if another is passed.
+class PhotoEdgeCache {
+ public:
+  explicit PhotoEdgeCache(const cv::Mat& photo_bgr) : photo_(photo_bgr) {}
+  const OrientedPhotoEdgeMap& full(double pixels_per_cell) {
+    if (!full_) full_.emplace(photo_, pixels_per_cell, 1.0);
+    return *full_;
+  }
+  // The scan's feature image and mask (the registration has one scan).
+  const cv::Mat& feature(const Scan& scan) {
+    if (feature_.empty()) feature_ = feature_image(scan);
+    return feature_;
+  }
+  const cv::Mat& valid(const Scan& scan) {
+    if (valid_.empty()) valid_ = feature_mask(scan);
+    return valid_;
+  }
+  const ReflectanceEdgeMaps& reflectance(const cv::Mat& refl8) {
+    if (!refl_ || refl_key_ != refl8.data || refl_size_ != refl8.size()) {
+      refl_ = reflectance_edge_maps(refl8);
+      refl_key_ = refl8.data;
+      refl_size_ = refl8.size();
+    }
+    return *refl_;
+  }
+
+ private:
+  const cv::Mat& photo_;
+  std::optional<OrientedPhotoEdgeMap> full_;
+  cv::Mat feature_, valid_;
+  std::optional<ReflectanceEdgeMaps> refl_;
+  const uint8_t* refl_key_ = nullptr;
+  cv::Size refl_size_;
+};
+
 // Reflectance edge points inside `mask` (edge_points_3d), at most about
 // `max_points` of them evenly, each with the bin of its normal in the photo
 // as `cam` sees it; edges whose direction is unknown are left out.
@@ -544,10 +596,10 @@ struct OrientedEdges {
   std::vector<Eigen::Vector3d> X;
   std::vector<int> bin;
 };
-OrientedEdges oriented_edge_points(const Scan& scan, const cv::Mat& refl8, const cv::Mat& mask,
-                                   const TsaiCamera& cam, size_t max_points) {
+OrientedEdges oriented_edge_points(const Scan& scan, const ReflectanceEdgeMaps& maps,
+                                   const cv::Mat& mask, const TsaiCamera& cam, size_t max_points) {
   std::vector<Eigen::Vector3d> along;
-  const std::vector<Eigen::Vector3d> all = edge_points_3d(scan, refl8, mask, &along);
+  const std::vector<Eigen::Vector3d> all = edge_points_3d(scan, maps, mask, &along);
   OrientedEdges out;
   const double every = std::max(1.0, double(all.size()) / double(max_points));
   for (double i = 0; i < all.size(); i += every) {
@@ -562,17 +614,44 @@ OrientedEdges oriented_edge_points(const Scan& scan, const cv::Mat& refl8, const
   return out;
 }
 
-EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv::Mat& valid,
-                               const cv::Mat& photo_bgr, const TsaiCamera& cam, bool refine_focal,
-                               bool refine_kappa = false) {
-  EdgeRefinement out;
-  out.camera = cam;
-  // Where the camera sees the scan, away from the photo's border.
+// The reflectance edges a camera sees, away from the photo's border.
+OrientedEdges edges_in_view(const Scan& scan, const ReflectanceEdgeMaps& maps, const cv::Mat& valid,
+                            const cv::Mat& photo_bgr, const TsaiCamera& cam) {
   cv::Mat seen;
   reproject_channel(scan, photo_bgr, cam, 2, &seen);
   cv::erode(seen & valid, seen, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(5, 5)));
-  const OrientedEdges oe =
-      oriented_edge_points(scan, refl8, seen, cam, std::numeric_limits<size_t>::max());
+  return oriented_edge_points(scan, maps, seen, cam, std::numeric_limits<size_t>::max());
+}
+
+double mean_oriented_distance(const OrientedEdges& oe, const OrientedPhotoEdgeMap& edges,
+                              const TsaiCamera& cam, double cap) {
+  if (oe.X.empty()) return -1;
+  double s = 0;
+  for (size_t i = 0; i < oe.X.size(); ++i) {
+    const auto p = cam.project(oe.X[i]);
+    s += p ? edges.distance(*p, oe.bin[i], cap) : cap;
+  }
+  return s / oe.X.size();
+}
+
+// How well a camera lays the reflectance edges it sees on the photo's edges
+// that run their way: the mean oriented distance, capped at two cells, in
+// photo pixels (what refine_on_edges minimises). Comparable between cameras
+// of one photo; -1 when the camera sees too few edges.
+double edge_fit(const Scan& scan, const cv::Mat& refl8, const cv::Mat& valid,
+                const cv::Mat& photo_bgr, const TsaiCamera& cam, PhotoEdgeCache& cache) {
+  const OrientedEdges oe = edges_in_view(scan, cache.reflectance(refl8), valid, photo_bgr, cam);
+  if (oe.X.size() < 100) return -1;
+  const double ppc = photo_pixels_per_cell(scan, cam);
+  return mean_oriented_distance(oe, cache.full(ppc), cam, 2 * ppc);
+}
+
+EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv::Mat& valid,
+                               const cv::Mat& photo_bgr, const TsaiCamera& cam, bool refine_focal,
+                               bool refine_kappa, PhotoEdgeCache& cache) {
+  EdgeRefinement out;
+  out.camera = cam;
+  const OrientedEdges oe = edges_in_view(scan, cache.reflectance(refl8), valid, photo_bgr, cam);
   const auto& X = oe.X;
   const auto& bin = oe.bin;
   out.edges = static_cast<int>(X.size());
@@ -581,7 +660,7 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv:
     return out;
   }
   const double ppc = photo_pixels_per_cell(scan, cam);
-  const OrientedPhotoEdgeMap edges(photo_bgr, ppc, 1.0);
+  const OrientedPhotoEdgeMap& edges = cache.full(ppc);
   const double r2 =
       0.25 * (double(photo_bgr.cols) * photo_bgr.cols + double(photo_bgr.rows) * photo_bgr.rows);
   // Parameters: a rotation vector applied before R, a change of T, the log
@@ -599,12 +678,7 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv:
     return c;
   };
   auto cost_of = [&](const TsaiCamera& c, double cap) {
-    double s = 0;
-    for (size_t i = 0; i < X.size(); ++i) {
-      const auto p = c.project(X[i]);
-      s += p ? edges.distance(*p, bin[i], cap) : cap;
-    }
-    return s / X.size();
+    return mean_oriented_distance(oe, edges, c, cap);
   };
   Eigen::VectorXd x = Eigen::VectorXd::Zero(6 + refine_focal + refine_kappa);
   out.mean_before_px = cost_of(cam, 2 * ppc);
@@ -636,7 +710,7 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv:
 
 PoseSearch search_pose_on_edges(const Scan& scan, const cv::Mat& refl8, const cv::Mat& valid,
                                 const cv::Mat& photo_bgr, const TsaiCamera& initial,
-                                const PoseSearchOptions& o) {
+                                const PoseSearchOptions& o, PhotoEdgeCache& cache) {
   PoseSearch out;
   out.camera = initial;
   // Reflectance edges the camera may see anywhere in the searched range:
@@ -651,7 +725,8 @@ PoseSearch search_pose_on_edges(const Scan& scan, const cv::Mat& refl8, const cv
   // Each edge's direction in the photo from the starting camera (the search
   // turns it by a few degrees at most); an even subset of 3000 is as good a
   // score and faster.
-  const OrientedEdges oe = oriented_edge_points(scan, refl8, seen & valid, initial, 3000);
+  const OrientedEdges oe =
+      oriented_edge_points(scan, cache.reflectance(refl8), seen & valid, initial, 3000);
   const auto& X = oe.X;
   const auto& bin = oe.bin;
   if (X.size() < 100) {
@@ -736,7 +811,7 @@ PoseSearch search_pose_on_edges(const Scan& scan, const cv::Mat& refl8, const cv
   }
   const TsaiCamera found = camera_at(best_x[0], best_x[1], best_x[2], best_x[3]);
   const EdgeRefinement fine =
-      refine_on_edges(scan, refl8, valid, photo_bgr, found, o.refine_focal, o.refine_focal);
+      refine_on_edges(scan, refl8, valid, photo_bgr, found, o.refine_focal, o.refine_focal, cache);
   out.camera = fine.message == "ok" ? fine.camera : found;
   out.score_after_px = score(out.camera, 3 * ppc);
   out.message = "ok";
@@ -747,14 +822,17 @@ PoseSearch search_pose_on_edges(const Scan& scan, const cv::Mat& refl8, const cv
 
 PoseSearch search_pose_on_edges(const Scan& scan, const cv::Mat& photo_bgr,
                                 const TsaiCamera& initial, const PoseSearchOptions& options) {
+  PhotoEdgeCache cache(photo_bgr);
   return search_pose_on_edges(scan, feature_image(scan), feature_mask(scan), photo_bgr, initial,
-                              options);
+                              options, cache);
 }
 
 EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& cam,
                                bool refine_focal) {
   const cv::Mat refl8 = feature_image(scan), valid = feature_mask(scan);
-  EdgeRefinement out = refine_on_edges(scan, refl8, valid, photo_bgr, cam, refine_focal);
+  PhotoEdgeCache cache(photo_bgr);
+  EdgeRefinement out =
+      refine_on_edges(scan, refl8, valid, photo_bgr, cam, refine_focal, false, cache);
   cv::Mat m0;
   const cv::Mat r0 = reproject_channel(scan, photo_bgr, cam, 2, &m0);
   out.agreement_before = edge_agreement(refl8, r0, m0 & valid);
@@ -982,12 +1060,12 @@ namespace {
 // the same camera turned by a few cells would: the mean truncated distance
 // of the turned cameras over the camera's own. A right camera sits in a
 // sharp minimum; one in a wrong place, or over a photo of texture, does not.
-double edge_contrast(const Scan& scan, const cv::Mat& refl8, const cv::Mat& valid,
+double edge_contrast(const Scan& scan, const ReflectanceEdgeMaps& maps, const cv::Mat& valid,
                      const cv::Mat& photo_bgr, const TsaiCamera& cam) {
   cv::Mat seen;
   reproject_channel(scan, photo_bgr, cam, 2, &seen);
   cv::erode(seen & valid, seen, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(5, 5)));
-  const std::vector<Eigen::Vector3d> X = edge_points_3d(scan, refl8, seen);
+  const std::vector<Eigen::Vector3d> X = edge_points_3d(scan, maps, seen);
   if (X.size() < 100) return -1;
   const double ppc = photo_pixels_per_cell(scan, cam);
   const PhotoEdgeMap map(photo_bgr, ppc, std::min(1.0, 2.0 / ppc));
@@ -1096,7 +1174,7 @@ void finish_from_camera(const Scan& scan, const cv::Mat& refl8, const cv::Mat& v
                         const std::optional<TsaiCamera>& intrinsics,
                         const std::optional<Eigen::Matrix3d>& rig_rotation, TsaiCamera cam,
                         std::vector<Correspondence> final_pts, std::vector<uint8_t> final_mask,
-                        RegistrationReport& rep) {
+                        PhotoEdgeCache& cache, RegistrationReport& rep) {
   cv::Mat rmask;
   const cv::Mat first = reproject_channel(scan, photo_bgr, cam, 2, &rmask);
   EdgeAgreement agree = edge_agreement(refl8, first, rmask & valid);
@@ -1134,7 +1212,7 @@ void finish_from_camera(const Scan& scan, const cv::Mat& refl8, const cv::Mat& v
   if (o.edge_refinement) {
     t0 = Clock::now();
     const EdgeRefinement er =
-        refine_on_edges(scan, refl8, valid, photo_bgr, cam, !intrinsics.has_value());
+        refine_on_edges(scan, refl8, valid, photo_bgr, cam, !intrinsics.has_value(), false, cache);
     auto& e = rep.edge_refinement;
     e.run = true;
     e.edges = er.edges;
@@ -1161,7 +1239,7 @@ void finish_from_camera(const Scan& scan, const cv::Mat& refl8, const cv::Mat& v
     rep.times.edge_refine_s = since(t0);
   }
   rep.camera = cam;
-  rep.edge_contrast = edge_contrast(scan, refl8, valid, photo_bgr, cam);
+  rep.edge_contrast = edge_contrast(scan, cache.reflectance(refl8), valid, photo_bgr, cam);
   rep.exported = to_opencv(cam);
   rep.median_edge_after_px = med;
   rep.mean_edge_after_px = agree.mean_capped;
@@ -1226,7 +1304,7 @@ void finish_from_camera(const Scan& scan, const cv::Mat& refl8, const cv::Mat& v
 RegistrationReport register_planar(const Scan& scan, const cv::Mat& photo_bgr,
                                    const Placement& placement, const RegistrationOptions& opt,
                                    const std::optional<TsaiCamera>& intrinsics,
-                                   std::optional<CameraPrior>& used) {
+                                   std::optional<CameraPrior>& used, PhotoEdgeCache& cache) {
   used = opt.tsai.prior;
   RegistrationReport rep;
   rep.placement = placement;
@@ -1235,8 +1313,8 @@ RegistrationReport register_planar(const Scan& scan, const cv::Mat& photo_bgr,
     rep.reason = "empty photo or scan";
     return rep;
   }
-  const cv::Mat refl8 = feature_image(scan);
-  const cv::Mat valid = feature_mask(scan);
+  const cv::Mat& refl8 = cache.feature(scan);
+  const cv::Mat& valid = cache.valid(scan);
   const cv::Size grid(scan.cols, scan.rows);
 
   // 1. Rescaling.
@@ -1341,7 +1419,7 @@ RegistrationReport register_planar(const Scan& scan, const cv::Mat& photo_bgr,
   rep.inliers = cal.num_inliers;
   finish_from_camera(scan, refl8, valid, photo_bgr, o, intrinsics,
                      opt.tsai.prior ? opt.tsai.prior->rotation : std::nullopt, *cal.camera, pts,
-                     cal.inliers, rep);
+                     cal.inliers, cache, rep);
   rep.times.total_s = since(t_all);
   return rep;
 }
@@ -1365,6 +1443,22 @@ std::optional<TsaiCamera> rough_camera(const std::optional<CameraPrior>& prior, 
   return c;
 }
 
+RegistrationReport::Candidate candidate_of(const RegistrationReport& r, const char* source) {
+  RegistrationReport::Candidate c;
+  c.source = source;
+  c.success = r.success;
+  c.reason = r.reason;
+  c.camera = r.camera;
+  c.inliers = r.inliers;
+  c.inlier_coverage = r.inlier_coverage;
+  c.rms_px = r.rms_px;
+  c.edge_contrast = r.edge_contrast;
+  c.mean_edge_px = r.mean_edge_after_px;
+  c.edge_fit_px = r.edge_fit_px;
+  c.turn_from_rig_deg = r.turn_from_rig_deg;
+  return c;
+}
+
 }  // namespace
 
 RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
@@ -1372,35 +1466,55 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
                                   const std::optional<TsaiCamera>& intrinsics) {
   const auto t_all = Clock::now();
   std::optional<CameraPrior> used;
-  RegistrationReport rep = register_planar(scan, photo_bgr, placement, opt, intrinsics, used);
-  if (rep.success || !opt.pose_search_fallback || photo_bgr.empty()) return rep;
+  PhotoEdgeCache cache(photo_bgr);
+  RegistrationReport rep =
+      register_planar(scan, photo_bgr, placement, opt, intrinsics, used, cache);
+  if (photo_bgr.empty()) return rep;
+  // Beyond the paper: the rig's camera (or the one the rescaling implies),
+  // turned to where the reflectance edges fit the photo's. Always with a
+  // prior that gives where the camera points, and as a fallback otherwise.
+  const bool compare = opt.pose_search_compare && opt.tsai.prior && opt.tsai.prior->rotation;
+  if (rep.success ? !compare : !opt.pose_search_fallback) {
+    if (rep.camera) {
+      rep.edge_fit_px =
+          edge_fit(scan, cache.feature(scan), cache.valid(scan), photo_bgr, *rep.camera, cache);
+    }
+    return rep;
+  }
   const auto rough = rough_camera(used, photo_bgr.size(), intrinsics);
   if (!rough) return rep;
-  // The planar rescaling could not start the pipeline (or its camera failed
-  // the gate): start section 5 from the rig's camera, turned to where the
-  // reflectance edges fit the photo's (beyond the paper).
   const auto t0 = Clock::now();
-  const cv::Mat refl8 = feature_image(scan), valid = feature_mask(scan);
+  const cv::Mat &refl8 = cache.feature(scan), &valid = cache.valid(scan);
   PoseSearchOptions po = opt.pose_search;
   if (intrinsics) {
     po.focal_rel = 0;
     po.refine_focal = false;
   }
-  const PoseSearch ps = search_pose_on_edges(scan, refl8, valid, photo_bgr, *rough, po);
+  const PoseSearch ps = search_pose_on_edges(scan, refl8, valid, photo_bgr, *rough, po, cache);
   rep.pose_search.run = true;
   rep.pose_search.score_before_px = ps.score_before_px;
   rep.pose_search.score_after_px = ps.score_after_px;
+  auto finish_times = [&](RegistrationReport& r) {
+    r.times.pose_search_s = since(t0);
+    r.times.total_s = since(t_all);
+  };
   if (ps.message != "ok") {
-    rep.reason += "; pose search from the rig's camera: " + ps.message;
-    rep.times.pose_search_s = since(t0);
-    rep.times.total_s = since(t_all);
+    if (!rep.success) rep.reason += "; pose search from the rig's camera: " + ps.message;
+    finish_times(rep);
     return rep;
   }
+  // The pose search's camera is final: it is refined on the photo's edges
+  // already, and a section-5 recalibration from a few dozen matches a few
+  // pixels apart moved it away from the truth more often than towards it
+  // (bench, stations 1000-1011). Its matches only feed the gate.
   RegistrationOptions o = opt;
   o.tsai.prior = used;
+  o.max_iterations = 0;
+  o.edge_refinement = false;
   RegistrationReport alt = rep;  // the placement, rescaling and first matching stay on record
   alt.iterations.clear();
   alt.edge_refinement = {};
+  alt.success = false;
   cv::Mat rmask;
   const cv::Mat rr = reproject_channel(scan, photo_bgr, ps.camera, 2, &rmask);
   const std::vector<Correspondence> pts =
@@ -1413,18 +1527,39 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
   }
   finish_from_camera(scan, refl8, valid, photo_bgr, o, intrinsics,
                      opt.tsai.prior ? opt.tsai.prior->rotation : std::nullopt, ps.camera, pts, mask,
-                     alt);
-  alt.times.pose_search_s = since(t0);
-  alt.times.total_s = since(t_all);
-  if (alt.success) {
-    alt.pose_search.used = true;
-    alt.reason = "from the pose search (the planar rescaling's camera failed: " + rep.reason +
-                 "); " + alt.reason;
+                     cache, alt);
+  // The stages before it are the planar path's; its own gate counts in
+  // the pose search's time.
+  alt.times.iterative_s = rep.times.iterative_s;
+  alt.times.edge_refine_s = rep.times.edge_refine_s;
+  alt.pose_search.used = true;
+  // Of two that pass (or two that fail), the one whose reflectance edges
+  // lie closer to the photo's edges of their own direction wins.
+  if (rep.camera) rep.edge_fit_px = edge_fit(scan, refl8, valid, photo_bgr, *rep.camera, cache);
+  alt.edge_fit_px = edge_fit(scan, refl8, valid, photo_bgr, *alt.camera, cache);
+  const double fit_planar = rep.edge_fit_px, fit_search = alt.edge_fit_px;
+  const std::vector<RegistrationReport::Candidate> weighed{candidate_of(rep, "planar"),
+                                                           candidate_of(alt, "pose search")};
+  rep.candidates = alt.candidates = weighed;
+  const bool closer = fit_search >= 0 && (fit_planar < 0 || fit_search < fit_planar);
+  const bool take_search = alt.success ? !rep.success || closer : !rep.success && closer;
+  if (take_search) {
+    if (!alt.success)
+      alt.reason = "pose search from the rig's camera (its edges fit closer): " + alt.reason +
+                   "; the planar camera: " + rep.reason;
+    else
+      alt.reason =
+          (rep.success
+               ? "from the pose search (edge fit " + std::to_string(fit_search) +
+                     " px against the planar camera's " + std::to_string(fit_planar) + " px); "
+               : "from the pose search (the planar rescaling's camera failed: " + rep.reason +
+                     "); ") +
+          alt.reason;
+    finish_times(alt);
     return alt;
   }
-  rep.reason += "; pose search from the rig's camera: " + alt.reason;
-  rep.times.pose_search_s = alt.times.pose_search_s;
-  rep.times.total_s = alt.times.total_s;
+  if (!rep.success) rep.reason += "; pose search from the rig's camera: " + alt.reason;
+  finish_times(rep);
   return rep;
 }
 

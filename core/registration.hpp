@@ -86,9 +86,17 @@ struct RegistrationOptions {
   double edge_refinement_tolerance = 0.05;
   // Beyond the paper: when the planar path's camera fails the gate and the
   // prior says where the camera looks (a pan angle and the rig's mount),
-  // section 5 starts again from that camera, turned by
-  // search_pose_on_edges.
+  // the rig's camera is turned by search_pose_on_edges and, if it passes
+  // the gate, kept as it comes out of the search (section 5 does not run
+  // again from it: its corner matches are coarser than the edge fit).
   bool pose_search_fallback = true;
+  // And when the prior gives the rotation, the pose search runs even after
+  // the planar camera passed; of two cameras that pass the gate, the one
+  // whose reflectance edges fit the photo's edges closer is kept. Measured
+  // (registration_bench, pan mode, stations 1000-1029, 360 photos): the
+  // planar camera was under 2 px on 156, the pose search's on 227, the one
+  // kept on 238 (either of the two on 248).
+  bool pose_search_compare = true;
   PoseSearchOptions pose_search;
   double gate_median_edge_px =
       4.0;  // success needs the median edge distance below this (reflectance px)
@@ -165,6 +173,22 @@ struct RegistrationReport {
     bool run = false, used = false;  // used: the camera comes from the pose search
     double score_before_px = -1, score_after_px = -1;
   } pose_search;
+  // The final camera's edge fit: the mean distance, in photo pixels and
+  // capped at two scan cells, from the reflectance edges it sees to the
+  // photo's edges that run their way (what the edge refinement minimises).
+  double edge_fit_px = -1;
+  // Every camera the registration weighed (the planar path's, then the pose
+  // search's), each with its gate figures; the report is about one of them.
+  struct Candidate {
+    std::string source;  // "planar" or "pose search"
+    bool success = false;
+    std::string reason;
+    std::optional<TsaiCamera> camera;
+    int inliers = 0;
+    double inlier_coverage = 0, rms_px = 0, edge_contrast = -1, mean_edge_px = -1, edge_fit_px = -1,
+           turn_from_rig_deg = -1;
+  };
+  std::vector<Candidate> candidates;
   StageTimes times;
   std::vector<Match> matches;        // the first matching's pairs (after the filters)
   std::vector<uint8_t> inlier_mask;  // over `matches`

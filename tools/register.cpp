@@ -191,10 +191,13 @@ Result<RegistrationReport> register_and_write(const Scan& scan, const Photo& pho
   j["success"] = rep.success;
   j["reason"] = rep.reason;
   j["placement"] = rep.placement.source;
-  j["times_s"] = {
-      {"rescaling", rep.times.rescale_s},           {"matching", rep.times.matching_s},
-      {"calibration", rep.times.calibration_s},     {"iterative", rep.times.iterative_s},
-      {"edge_refinement", rep.times.edge_refine_s}, {"total", rep.times.total_s}};
+  j["times_s"] = {{"rescaling", rep.times.rescale_s},
+                  {"matching", rep.times.matching_s},
+                  {"calibration", rep.times.calibration_s},
+                  {"iterative", rep.times.iterative_s},
+                  {"edge_refinement", rep.times.edge_refine_s},
+                  {"pose_search", rep.times.pose_search_s},
+                  {"total", rep.times.total_s}};
   const PlanarTransform& t = rep.rescale.transform;
   j["rescaling"] = {{"tx", t.tx},
                     {"ty", t.ty},
@@ -234,6 +237,20 @@ Result<RegistrationReport> register_and_write(const Scan& scan, const Photo& pho
     j["pose_search"] = {{"used", q.used},
                         {"score_before_px", q.score_before_px},
                         {"score_after_px", q.score_after_px}};
+  j["edge_fit_px"] = rep.edge_fit_px;
+  nlohmann::json cands = nlohmann::json::array();
+  for (const auto& c : rep.candidates)
+    cands.push_back({{"source", c.source},
+                     {"success", c.success},
+                     {"reason", c.reason},
+                     {"inliers", c.inliers},
+                     {"inlier_coverage", c.inlier_coverage},
+                     {"rms_px", c.rms_px},
+                     {"edge_contrast", c.edge_contrast},
+                     {"mean_edge_px", c.mean_edge_px},
+                     {"edge_fit_px", c.edge_fit_px},
+                     {"turn_from_rig_deg", c.turn_from_rig_deg}});
+  j["candidates"] = cands;
   if (rep.exported) j["opencv_export_max_residual_px"] = rep.exported->max_residual_px;
   std::ofstream(out_dir + "/report.json") << j.dump(1) << "\n";
 

@@ -60,11 +60,15 @@ TEST_F(Registration, FindsTheTrueCameraFromThePanAngle) {
     const auto place = predict_placement(st.scan, shot.image.size(), st.nominal.camera.focal_px,
                                          st.nominal.mount, shot.pan_deg);
     ASSERT_TRUE(place);
-    const RegistrationReport rep =
-        register_photo(st.scan, shot.image, *place, with_rig_prior(st, shot.pan_deg));
+    // The paper's path alone (the pose search weighed against it is tested
+    // below).
+    RegistrationOptions ro = with_rig_prior(st, shot.pan_deg);
+    ro.pose_search_compare = false;
+    const RegistrationReport rep = register_photo(st.scan, shot.image, *place, ro);
     EXPECT_TRUE(rep.success) << rep.reason;
     ASSERT_TRUE(rep.camera) << rep.reason;
     EXPECT_LT(median_error(st.scan, shot.truth, *rep.camera), 2.0) << "photo " << k;
+    EXPECT_FALSE(rep.pose_search.run);
     EXPECT_TRUE(rep.edge_refinement.run);
     EXPECT_GT(rep.edge_contrast, 1.3) << "a right camera sits in a sharp minimum";
     // Better than the rescaling alone, and than the paper's 6.15 px.
@@ -150,6 +154,47 @@ TEST_F(Registration, ThePoseSearchFindsTheCameraFromTheRigsNominalOne) {
     EXPECT_LT(ps.score_after_px, ps.score_before_px);
     EXPECT_LT(median_error(st.scan, shot.truth, ps.camera), 3.0)
         << "photo " << k << (grating ? " with the grating" : "");
+  }
+}
+
+TEST_F(Registration, WeighsThePlanarAndThePoseSearchCamerasAndKeepsTheCloserFit) {
+  const sim::Station& st = *station_;
+  for (int k : {1, 2}) {
+    const sim::Shot& shot = st.shots[k];
+    const auto place = predict_placement(st.scan, shot.image.size(), st.nominal.camera.focal_px,
+                                         st.nominal.mount, shot.pan_deg);
+    ASSERT_TRUE(place);
+    RegistrationOptions ro = with_rig_prior(st, shot.pan_deg);
+    const RegistrationReport rep = register_photo(st.scan, shot.image, *place, ro);
+    ASSERT_TRUE(rep.success) << rep.reason;
+    EXPECT_TRUE(rep.pose_search.run) << "the pose search runs although the planar camera passed";
+    ASSERT_EQ(rep.candidates.size(), 2u);
+    EXPECT_EQ(rep.candidates[0].source, "planar");
+    EXPECT_EQ(rep.candidates[1].source, "pose search");
+    const auto& kept = rep.candidates[rep.pose_search.used ? 1 : 0];
+    const auto& other = rep.candidates[rep.pose_search.used ? 0 : 1];
+    EXPECT_TRUE(kept.success);
+    EXPECT_DOUBLE_EQ(kept.edge_fit_px, rep.edge_fit_px);
+    if (other.success) {
+      EXPECT_LE(kept.edge_fit_px, other.edge_fit_px) << "photo " << k;
+    }
+    for (const auto& c : rep.candidates) {
+      ASSERT_TRUE(c.camera) << c.source;
+      EXPECT_GT(c.edge_fit_px, 0) << c.source;
+      if (c.success) {
+        EXPECT_LT(median_error(st.scan, shot.truth, *c.camera), 2.0) << c.source << ", photo " << k;
+      }
+    }
+    ASSERT_TRUE(rep.camera);
+    EXPECT_LT((rep.camera->T - kept.camera->T).norm(), 1e-12) << "the report is the kept camera's";
+
+    // Without the comparison, a planar camera that passes is the answer.
+    ro.pose_search_compare = false;
+    const RegistrationReport planar = register_photo(st.scan, shot.image, *place, ro);
+    EXPECT_TRUE(planar.success) << planar.reason;
+    EXPECT_FALSE(planar.pose_search.run);
+    EXPECT_TRUE(planar.candidates.empty());
+    EXPECT_GT(planar.edge_fit_px, 0);
   }
 }
 

@@ -112,6 +112,11 @@ TEST(Cli, BadInputExitsTwoWithOneClearLine) {
 
 namespace {
 
+std::string slurp(const std::string& path) {
+  std::ifstream f(path);
+  return std::string((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+}
+
 const std::string kRegDir =
     (std::filesystem::temp_directory_path() / "scanrig_cli_register").string();
 
@@ -133,6 +138,11 @@ TEST(CliRegister, RegistersAStationPhotoAndReportsIt) {
   for (const char* f : {"camera.yml", "report.json", "edges_initial.png", "edges_rescaled.png",
                         "edges_calibrated.png", "matches.png"})
     EXPECT_TRUE(std::filesystem::exists(kRegDir + "/out/" + f)) << f;
+  // With the pan angle, both cameras weighed are on record.
+  const std::string report = slurp(kRegDir + "/out/report.json");
+  for (const char* key : {"\"candidates\"", "\"source\": \"planar\"", "\"source\": \"pose search\"",
+                          "\"edge_fit_px\"", "\"pose_search\""})
+    EXPECT_NE(report.find(key), std::string::npos) << key;
   // The pan angle recorded beside the photo serves when none is given.
   r = run(base + " -o " + kRegDir + "/out2");
   EXPECT_EQ(r.code, 0) << r.out;
@@ -253,11 +263,6 @@ namespace {
 
 const std::string kTexDir =
     (std::filesystem::temp_directory_path() / "scanrig_cli_texture").string();
-
-std::string slurp(const std::string& path) {
-  std::ifstream f(path);
-  return std::string((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
-}
 
 TEST(CliTexture, TexturesAndExportsAndRejectsBadInput) {
   std::filesystem::remove_all(kTexDir);
