@@ -551,15 +551,20 @@ struct OrientedPhotoEdgeMap {
 // refinement, search and comparison in it. The photo's full-size oriented
 // maps (four distance transforms of the whole photo, most of a
 // refinement's cost) are built for the first camera's scale (the photo
-// smoothed to its scan cell); the later cameras' focal lengths differ from
-// it by a few per cent. The reflectance edges and gradient (about 20 ms on
-// the paper's grid) are those of the one feature image the registration
+// smoothed to its scan cell) and kept for cameras within 15 % of it. The reflectance edges and
+// gradient (about 20 ms on the paper's grid) are those of the one feature image the registration
 // works on, rebuilt if another is passed.
 class PhotoEdgeCache {
  public:
   explicit PhotoEdgeCache(const cv::Mat& photo_bgr) : photo_(photo_bgr) {}
   const OrientedPhotoEdgeMap& full(double pixels_per_cell) {
-    if (!full_) full_.emplace(photo_, pixels_per_cell, 1.0);
+    // A camera whose scale is far from the one the maps were built for (a
+    // wrong planar camera before the pose search's) gets its own.
+    if (!full_ || std::abs(pixels_per_cell / full_ppc_ - 1) > 0.15) {
+      full_.reset();
+      full_.emplace(photo_, pixels_per_cell, 1.0);
+      full_ppc_ = pixels_per_cell;
+    }
     return *full_;
   }
   // The scan's feature image and mask (the registration has one scan).
@@ -583,6 +588,7 @@ class PhotoEdgeCache {
  private:
   const cv::Mat& photo_;
   std::optional<OrientedPhotoEdgeMap> full_;
+  double full_ppc_ = 1;
   cv::Mat feature_, valid_;
   std::optional<ReflectanceEdgeMaps> refl_;
   const uint8_t* refl_key_ = nullptr;
@@ -1473,14 +1479,13 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
   // Beyond the paper: the rig's camera (or the one the rescaling implies),
   // turned to where the reflectance edges fit the photo's. Always with a
   // prior that gives where the camera points, and as a fallback otherwise.
-  const bool compare = opt.pose_search_compare && opt.tsai.prior && opt.tsai.prior->rotation;
-  if (rep.success ? !compare : !opt.pose_search_fallback) {
-    if (rep.camera) {
-      rep.edge_fit_px =
-          edge_fit(scan, cache.feature(scan), cache.valid(scan), photo_bgr, *rep.camera, cache);
-    }
-    return rep;
+  if (rep.camera) {
+    rep.edge_fit_px =
+        edge_fit(scan, cache.feature(scan), cache.valid(scan), photo_bgr, *rep.camera, cache);
+    rep.times.total_s = since(t_all);
   }
+  const bool compare = opt.pose_search_compare && opt.tsai.prior && opt.tsai.prior->rotation;
+  if (rep.success ? !compare : !opt.pose_search_fallback) return rep;
   const auto rough = rough_camera(used, photo_bgr.size(), intrinsics);
   if (!rough) return rep;
   const auto t0 = Clock::now();
@@ -1535,7 +1540,6 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
   alt.pose_search.used = true;
   // Of two that pass (or two that fail), the one whose reflectance edges
   // lie closer to the photo's edges of their own direction wins.
-  if (rep.camera) rep.edge_fit_px = edge_fit(scan, refl8, valid, photo_bgr, *rep.camera, cache);
   alt.edge_fit_px = edge_fit(scan, refl8, valid, photo_bgr, *alt.camera, cache);
   const double fit_planar = rep.edge_fit_px, fit_search = alt.edge_fit_px;
   const std::vector<RegistrationReport::Candidate> weighed{candidate_of(rep, "planar"),
