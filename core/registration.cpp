@@ -551,9 +551,10 @@ struct OrientedPhotoEdgeMap {
 // refinement, search and comparison in it. The photo's full-size oriented
 // maps (four distance transforms of the whole photo, most of a
 // refinement's cost) are built for the first camera's scale (the photo
-// smoothed to its scan cell) and kept for cameras within 15 % of it. The reflectance edges and
-// gradient (about 20 ms on the paper's grid) are those of the one feature image the registration
-// works on, rebuilt if another is passed.
+// smoothed to its scan cell) and kept for cameras within 15 % of it. The
+// reflectance edges and gradient (about 20 ms on the paper's grid) are
+// those of the one feature image the registration works on, rebuilt if
+// another is passed.
 class PhotoEdgeCache {
  public:
   explicit PhotoEdgeCache(const cv::Mat& photo_bgr) : photo_(photo_bgr) {}
