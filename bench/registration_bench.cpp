@@ -350,14 +350,9 @@ int main(int argc, char** argv) {
               score(st.scan, shot.truth, ps.camera, b);
               const double secs =
                   std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
-              // Both cameras on one measure: the oriented edge distance over
-              // the edges each sees.
-              const double fit_ps =
-                  refine_on_edges(st.scan, shot.image, ps.camera, false).mean_before_px;
-              const double fit_rep =
-                  rep.camera
-                      ? refine_on_edges(st.scan, shot.image, *rep.camera, false).mean_before_px
-                      : -1;
+              // Both cameras on the measure the registration picks by.
+              const double fit_ps = edge_fit(st.scan, shot.image, ps.camera);
+              const double fit_rep = rep.edge_fit_px;
               std::fprintf(
                   stderr,
                   "  pose search from the nominal camera: %.1f -> %.2f px (score %.2f -> %.2f, "

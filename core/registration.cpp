@@ -621,13 +621,20 @@ OrientedEdges oriented_edge_points(const Scan& scan, const ReflectanceEdgeMaps& 
   return out;
 }
 
-// The reflectance edges a camera sees, away from the photo's border.
-OrientedEdges edges_in_view(const Scan& scan, const ReflectanceEdgeMaps& maps, const cv::Mat& valid,
-                            const cv::Mat& photo_bgr, const TsaiCamera& cam) {
+// The valid cells a camera sees, away from the photo's border.
+cv::Mat cells_in_view(const Scan& scan, const cv::Mat& valid, const cv::Mat& photo_bgr,
+                      const TsaiCamera& cam) {
   cv::Mat seen;
   reproject_channel(scan, photo_bgr, cam, 2, &seen);
   cv::erode(seen & valid, seen, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(5, 5)));
-  return oriented_edge_points(scan, maps, seen, cam, std::numeric_limits<size_t>::max());
+  return seen;
+}
+
+// The reflectance edges a camera sees, away from the photo's border.
+OrientedEdges edges_in_view(const Scan& scan, const ReflectanceEdgeMaps& maps, const cv::Mat& valid,
+                            const cv::Mat& photo_bgr, const TsaiCamera& cam) {
+  return oriented_edge_points(scan, maps, cells_in_view(scan, valid, photo_bgr, cam), cam,
+                              std::numeric_limits<size_t>::max());
 }
 
 double mean_oriented_distance(const OrientedEdges& oe, const OrientedPhotoEdgeMap& edges,
@@ -844,6 +851,11 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& photo_bgr, const
   const cv::Mat r0 = reproject_channel(scan, photo_bgr, cam, 2, &m0);
   out.agreement_before = edge_agreement(refl8, r0, m0 & valid);
   return out;
+}
+
+double edge_fit(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& cam) {
+  PhotoEdgeCache cache(photo_bgr);
+  return edge_fit(scan, cache.feature(scan), cache.valid(scan), photo_bgr, cam, cache);
 }
 
 cv::Mat reproject_channel(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& cam,
@@ -1069,10 +1081,8 @@ namespace {
 // sharp minimum; one in a wrong place, or over a photo of texture, does not.
 double edge_contrast(const Scan& scan, const ReflectanceEdgeMaps& maps, const cv::Mat& valid,
                      const cv::Mat& photo_bgr, const TsaiCamera& cam) {
-  cv::Mat seen;
-  reproject_channel(scan, photo_bgr, cam, 2, &seen);
-  cv::erode(seen & valid, seen, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(5, 5)));
-  const std::vector<Eigen::Vector3d> X = edge_points_3d(scan, maps, seen);
+  const std::vector<Eigen::Vector3d> X =
+      edge_points_3d(scan, maps, cells_in_view(scan, valid, photo_bgr, cam));
   if (X.size() < 100) return -1;
   const double ppc = photo_pixels_per_cell(scan, cam);
   const PhotoEdgeMap map(photo_bgr, ppc, std::min(1.0, 2.0 / ppc));

@@ -267,6 +267,10 @@ struct EdgeRefinement {
 };
 EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& camera,
                                bool refine_focal);
+// The measure register_photo picks its camera by (RegistrationReport::
+// edge_fit_px): the mean oriented edge distance, capped at two cells, in
+// photo pixels; -1 when the camera sees under 100 reflectance edges.
+double edge_fit(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& camera);
 
 struct PoseSearch {
   TsaiCamera camera;
