@@ -328,10 +328,11 @@ int main(int argc, char** argv) {
               Sample s4;
               score(st.scan, shot.truth, et.camera, s4);
               std::fprintf(stderr,
-                           "  best Tsai camera: max residual %.2f px, median error %.2f px; "
-                           "refined from there: %.2f px (mean %.2f -> %.2f)\n",
-                           ti.max_residual_px, s3.median_px, s4.median_px, et.mean_before_px,
-                           et.mean_after_px);
+                           "  best Tsai camera: max residual %.2f px, median error %.2f px, edge "
+                           "fit %.3f; refined from there: %.2f px (mean %.2f -> %.2f)\n",
+                           ti.max_residual_px, s3.median_px,
+                           edge_fit(st.scan, shot.image, ti.camera), s4.median_px,
+                           et.mean_before_px, et.mean_after_px);
             }
             if (mode == "pan") {
               const Eigen::Isometry3d pose = camera_from_laser(shot.pan_deg, st.nominal.mount);

@@ -403,11 +403,27 @@ namespace {
 // registration starts from.
 struct ReflectanceEdgeMaps {
   cv::Mat edges, gx, gy, mag;  // Canny and the smoothed gradient
+  // Cells of the large regions with no return (the sky, mostly; also
+  // glass): the outlines of what stands against them are edges too. An
+  // outline that is no edge in the photo (ground beyond the range, a dark
+  // patch that lost its returns) costs the edge fit's cap, like any edge the
+  // photo lacks.
+  cv::Mat open;
 };
 ReflectanceEdgeMaps reflectance_edge_maps(const cv::Mat& refl8) {
   ReflectanceEdgeMaps m;
   m.edges = auto_canny(refl8, 0.10, 0.5);
   smoothed_gradient(refl8, 1.2, m.gx, m.gy, m.mag);
+  // feature_image leaves only the gaps of more than a cell or two black.
+  cv::Mat labels, stats, centroids;
+  const cv::Mat black = refl8 == 0;
+  cv::connectedComponentsWithStats(black, labels, stats, centroids, 4, CV_32S);
+  m.open = cv::Mat::zeros(refl8.size(), CV_8U);
+  for (int r = 0; r < labels.rows; ++r)
+    for (int c = 0; c < labels.cols; ++c) {
+      const int l = labels.at<int>(r, c);
+      if (l > 0 && stats.at<int>(l, cv::CC_STAT_AREA) >= 200) m.open.at<uint8_t>(r, c) = 255;
+    }
   return m;
 }
 
@@ -457,6 +473,34 @@ std::vector<Eigen::Vector3d> edge_points_3d(const Scan& scan, const ReflectanceE
         along->push_back(Y);
       }
     }
+  // Outlines against open regions: a valid cell beside one. The outline
+  // lies between its beam and the next, which missed: half a cell out on
+  // average, along the reflectance gradient (which points away from the
+  // black of the open region). Its point is the surface extrapolated there.
+  const cv::Mat& open = maps.open;
+  if (!open.empty())
+    for (int r = 1; r + 1 < open.rows; ++r)
+      for (int c = 1; c + 1 < open.cols; ++c) {
+        if (!mask.at<uint8_t>(r, c) || !scan.valid(r, c)) continue;
+        auto gap = [&](int rr, int cc) { return open.at<uint8_t>(rr, cc) && !scan.valid(rr, cc); };
+        if (!gap(r - 1, c) && !gap(r + 1, c) && !gap(r, c - 1) && !gap(r, c + 1)) continue;
+        const double n = std::hypot(gx.at<float>(r, c), gy.at<float>(r, c));
+        if (n < 1e-6) continue;
+        const double nx = gx.at<float>(r, c) / n, ny = gy.at<float>(r, c) / n;
+        Eigen::Vector3d X_in;
+        if (!cell_point_at(scan, {c + nx, r + ny}, X_in)) continue;
+        const Eigen::Vector3d X0 = point_of(scan, r, c);
+        const Eigen::Vector3d step = X0 - X_in;               // one cell outward on the surface
+        if (step.norm() > 0.05 * X0.norm() + 0.05) continue;  // not one surface
+        out.push_back(X0 + 0.5 * step);
+        if (along) {
+          Eigen::Vector3d Y_in;
+          if (cell_point_at(scan, {c + nx - ny, r + ny + nx}, Y_in))
+            along->push_back(out.back() + (Y_in - X_in));
+          else
+            along->push_back(Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN()));
+        }
+      }
   return out;
 }
 
@@ -623,18 +667,21 @@ OrientedEdges oriented_edge_points(const Scan& scan, const ReflectanceEdgeMaps& 
 
 // The valid cells a camera sees, away from the photo's border.
 cv::Mat cells_in_view(const Scan& scan, const cv::Mat& valid, const cv::Mat& photo_bgr,
-                      const TsaiCamera& cam) {
+                      const TsaiCamera& cam, const cv::Mat& open = {}) {
   cv::Mat seen;
   reproject_channel(scan, photo_bgr, cam, 2, &seen);
-  cv::erode(seen & valid, seen, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(5, 5)));
-  return seen;
+  // Open regions have no points to see; they must not wear away the valid
+  // cells beside them, whose outlines are edges.
+  if (!open.empty()) seen |= open;
+  cv::erode(seen, seen, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(5, 5)));
+  return seen & valid;
 }
 
 // The reflectance edges a camera sees, away from the photo's border.
 OrientedEdges edges_in_view(const Scan& scan, const ReflectanceEdgeMaps& maps, const cv::Mat& valid,
                             const cv::Mat& photo_bgr, const TsaiCamera& cam) {
-  return oriented_edge_points(scan, maps, cells_in_view(scan, valid, photo_bgr, cam), cam,
-                              std::numeric_limits<size_t>::max());
+  return oriented_edge_points(scan, maps, cells_in_view(scan, valid, photo_bgr, cam, maps.open),
+                              cam, std::numeric_limits<size_t>::max());
 }
 
 double mean_oriented_distance(const OrientedEdges& oe, const OrientedPhotoEdgeMap& edges,
@@ -1082,7 +1129,7 @@ namespace {
 double edge_contrast(const Scan& scan, const ReflectanceEdgeMaps& maps, const cv::Mat& valid,
                      const cv::Mat& photo_bgr, const TsaiCamera& cam) {
   const std::vector<Eigen::Vector3d> X =
-      edge_points_3d(scan, maps, cells_in_view(scan, valid, photo_bgr, cam));
+      edge_points_3d(scan, maps, cells_in_view(scan, valid, photo_bgr, cam, maps.open));
   if (X.size() < 100) return -1;
   const double ppc = photo_pixels_per_cell(scan, cam);
   const PhotoEdgeMap map(photo_bgr, ppc, std::min(1.0, 2.0 / ppc));

@@ -157,6 +157,78 @@ TEST_F(Registration, ThePoseSearchFindsTheCameraFromTheRigsNominalOne) {
   }
 }
 
+// Open country: a hill of one even reflectance against the sky, which
+// returns nothing. The reflectance has no edge of its own; the hill's
+// outline against the open sky is the only thing to place a photo by.
+TEST(PoseSearch, PlacesAPhotoByTheSkylineAlone) {
+  constexpr double kDeg = M_PI / 180;
+  const int rows = 200, cols = 600;
+  auto hill_top = [](double az) {  // elevation of the outline, radians
+    return (2 + 4 * std::sin(3 * az) + 2 * std::sin(7 * az + 1)) * M_PI / 180;
+  };
+  Scan scan = Scan::allocate(rows, cols);
+  for (int r = 0; r < rows; ++r)
+    for (int c = 0; c < cols; ++c) {
+      const double az = (60 - 0.2 * c) * kDeg, el = (20 - 0.2 * r) * kDeg;
+      scan.azimuth_rad(r, c) = float(az);
+      scan.elevation_rad(r, c) = float(el);
+      if (el >= hill_top(az)) continue;  // sky
+      const double range = 30;
+      scan.xyz_m(r, c) =
+          cv::Vec3f(float(range * std::cos(el) * std::cos(az)),
+                    float(range * std::cos(el) * std::sin(az)), float(range * std::sin(el)));
+      scan.range_m(r, c) = float(range);
+      scan.reflectance(r, c) = 0.5f;
+      scan.valid(r, c) = 1;
+    }
+  // The camera looks along the laser's x axis; its x runs clockwise.
+  TsaiCamera truth;
+  truth.width = 640;
+  truth.height = 480;
+  truth.f = 800;
+  truth.cx = 319.5;
+  truth.cy = 239.5;
+  truth.R << 0, -1, 0, 0, 0, -1, 1, 0, 0;
+  cv::Mat photo(truth.height, truth.width, CV_8UC3);
+  for (int v = 0; v < photo.rows; ++v)
+    for (int u = 0; u < photo.cols; ++u) {
+      const Eigen::Vector3d d = truth.R.transpose() * Eigen::Vector3d((u - truth.cx) / truth.f,
+                                                                      (v - truth.cy) / truth.f, 1);
+      const double az = std::atan2(d.y(), d.x()), el = std::atan2(d.z(), std::hypot(d.x(), d.y()));
+      const uint8_t g = el >= hill_top(az) ? 210 : 70;
+      photo.at<cv::Vec3b>(v, u) = cv::Vec3b(g, g, g);
+    }
+  cv::GaussianBlur(photo, photo, cv::Size(0, 0), 1.0);
+  auto error = [&](const TsaiCamera& cam) {
+    std::vector<double> e;
+    for (int r = 0; r < rows; r += 2)
+      for (int c = 0; c < cols; c += 2) {
+        if (!scan.valid(r, c)) continue;
+        const cv::Vec3f x = scan.xyz_m(r, c);
+        const auto pt = truth.project({x[0], x[1], x[2]});
+        if (!pt || pt->x() < 0 || pt->y() < 0 || pt->x() >= 640 || pt->y() >= 480) continue;
+        const auto pe = cam.project({x[0], x[1], x[2]});
+        e.push_back(pe ? (*pe - *pt).norm() : 1e6);
+      }
+    std::nth_element(e.begin(), e.begin() + e.size() / 2, e.end());
+    return e[e.size() / 2];
+  };
+  TsaiCamera start = truth;
+  start.R = (Eigen::AngleAxisd(1.5 * kDeg, Eigen::Vector3d::UnitY()) *
+             Eigen::AngleAxisd(-1.0 * kDeg, Eigen::Vector3d::UnitX()))
+                .toRotationMatrix() *
+            truth.R;
+  ASSERT_GT(error(start), 20);
+  // The focal length given (a smooth outline says little about the scale).
+  PoseSearchOptions po;
+  po.focal_rel = 0;
+  po.refine_focal = false;
+  const PoseSearch ps = search_pose_on_edges(scan, photo, start, po);
+  ASSERT_EQ(ps.message, "ok");
+  EXPECT_LT(error(ps.camera), 2.0) << "the success criterion of the benchmark";
+  EXPECT_LT(edge_fit(scan, photo, ps.camera), edge_fit(scan, photo, start));
+}
+
 TEST_F(Registration, WeighsThePlanarAndThePoseSearchCamerasAndKeepsTheCloserFit) {
   const sim::Station& st = *station_;
   for (int k : {1, 2}) {
