@@ -294,17 +294,9 @@ int main(int argc, char** argv) {
           for (const auto& c : multibeam ? decltype(rep.candidates){} : rep.candidates) {
             Sample t;
             if (c.camera) score(st.scan, shot.truth, *c.camera, t);
-            s.candidates.push_back({{"source", c.source},
-                                    {"success", c.success},
-                                    {"median_px", t.median_px},
-                                    {"inliers", c.inliers},
-                                    {"coverage", c.inlier_coverage},
-                                    {"rms_px", c.rms_px},
-                                    {"edge_contrast", c.edge_contrast},
-                                    {"edge_mean_px", c.mean_edge_px},
-                                    {"edge_fit_px", c.edge_fit_px},
-                                    {"turn_from_rig_deg", c.turn_from_rig_deg},
-                                    {"reason", c.reason}});
+            nlohmann::json j = candidate_json(c);
+            j["median_px"] = t.median_px;  // against the truth
+            s.candidates.push_back(j);
           }
           if (multibeam && rep.exported)
             score(st.scan, shot.truth, rep.exported->camera, s);

@@ -239,17 +239,7 @@ Result<RegistrationReport> register_and_write(const Scan& scan, const Photo& pho
                         {"score_after_px", q.score_after_px}};
   j["edge_fit_px"] = rep.edge_fit_px;
   nlohmann::json cands = nlohmann::json::array();
-  for (const auto& c : rep.candidates)
-    cands.push_back({{"source", c.source},
-                     {"success", c.success},
-                     {"reason", c.reason},
-                     {"inliers", c.inliers},
-                     {"inlier_coverage", c.inlier_coverage},
-                     {"rms_px", c.rms_px},
-                     {"edge_contrast", c.edge_contrast},
-                     {"mean_edge_px", c.mean_edge_px},
-                     {"edge_fit_px", c.edge_fit_px},
-                     {"turn_from_rig_deg", c.turn_from_rig_deg}});
+  for (const auto& c : rep.candidates) cands.push_back(candidate_json(c));
   j["candidates"] = cands;
   if (rep.exported) j["opencv_export_max_residual_px"] = rep.exported->max_residual_px;
   std::ofstream(out_dir + "/report.json") << j.dump(1) << "\n";
@@ -279,6 +269,19 @@ Result<RegistrationReport> register_and_write(const Scan& scan, const Photo& pho
                 draw_matches(refl8, photo->bgr, rep.matches, rep.inlier_mask));
   }
   return rep;
+}
+
+nlohmann::json candidate_json(const RegistrationReport::Candidate& c) {
+  return {{"source", c.source},
+          {"success", c.success},
+          {"reason", c.reason},
+          {"inliers", c.inliers},
+          {"inlier_coverage", c.inlier_coverage},
+          {"rms_px", c.rms_px},
+          {"edge_contrast", c.edge_contrast},
+          {"mean_edge_px", c.mean_edge_px},
+          {"edge_fit_px", c.edge_fit_px},
+          {"turn_from_rig_deg", c.turn_from_rig_deg}};
 }
 
 int run_register(const RegisterArgs& a, std::ostream& out, std::ostream& err) {

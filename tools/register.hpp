@@ -2,6 +2,7 @@
 // with camera.yml, report.json and diagnostic pictures.
 #pragma once
 
+#include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <optional>
 #include <ostream>
@@ -42,6 +43,10 @@ Result<RegistrationReport> register_with_rig(const Scan& scan, const Photo& phot
                                              const RegisterInputs& in);
 Result<RegistrationReport> register_and_write(const Scan& scan, const Photo& photo,
                                               const RegisterInputs& in, const std::string& out_dir);
+
+// One camera the registration weighed, as report.json lists it under
+// "candidates" (the benchmark adds its error against the truth).
+nlohmann::json candidate_json(const RegistrationReport::Candidate& c);
 
 // Returns the exit code: 0 registered, 3 failed the quality gate, 2 bad input.
 int run_register(const RegisterArgs& args, std::ostream& out, std::ostream& err);
