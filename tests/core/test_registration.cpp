@@ -199,20 +199,8 @@ TEST(PoseSearch, PlacesAPhotoByTheSkylineAlone) {
       photo.at<cv::Vec3b>(v, u) = cv::Vec3b(g, g, g);
     }
   cv::GaussianBlur(photo, photo, cv::Size(0, 0), 1.0);
-  auto error = [&](const TsaiCamera& cam) {
-    std::vector<double> e;
-    for (int r = 0; r < rows; r += 2)
-      for (int c = 0; c < cols; c += 2) {
-        if (!scan.valid(r, c)) continue;
-        const cv::Vec3f x = scan.xyz_m(r, c);
-        const auto pt = truth.project({x[0], x[1], x[2]});
-        if (!pt || pt->x() < 0 || pt->y() < 0 || pt->x() >= 640 || pt->y() >= 480) continue;
-        const auto pe = cam.project({x[0], x[1], x[2]});
-        e.push_back(pe ? (*pe - *pt).norm() : 1e6);
-      }
-    std::nth_element(e.begin(), e.begin() + e.size() / 2, e.end());
-    return e[e.size() / 2];
-  };
+  const OpenCvCamera truth_cv = to_opencv(truth).camera;
+  auto error = [&](const TsaiCamera& cam) { return median_error(scan, truth_cv, cam); };
   TsaiCamera start = truth;
   start.R = (Eigen::AngleAxisd(1.5 * kDeg, Eigen::Vector3d::UnitY()) *
              Eigen::AngleAxisd(-1.0 * kDeg, Eigen::Vector3d::UnitX()))
