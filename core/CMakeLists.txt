@@ -7,6 +7,7 @@ add_library(scanrig_core
   tsai.cpp
   rescale.cpp
   registration.cpp
+  session_rig.cpp
   ptx.cpp
   mesh.cpp
   texture.cpp

@@ -1625,6 +1625,21 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
   return rep;
 }
 
+CameraCheck check_camera(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& cam) {
+  CameraCheck out;
+  if (photo_bgr.empty() || scan.rows < 8 || scan.cols < 8) return out;
+  PhotoEdgeCache cache(photo_bgr);
+  const cv::Mat &refl8 = cache.feature(scan), &valid = cache.valid(scan);
+  cv::Mat mask;
+  const cv::Mat red = reproject_channel(scan, photo_bgr, cam, 2, &mask);
+  const EdgeAgreement a = edge_agreement(refl8, red, mask & valid);
+  out.median_edge_px = a.median;
+  out.mean_edge_px = a.mean_capped;
+  out.edge_contrast = edge_contrast(scan, cache.reflectance(refl8), valid, photo_bgr, cam);
+  out.edge_fit_px = edge_fit(scan, refl8, valid, photo_bgr, cam, cache);
+  return out;
+}
+
 cv::Mat draw_edge_overlay(const cv::Mat& refl8, const cv::Mat& other8, const cv::Mat& mask) {
   cv::Mat out(refl8.size(), CV_8UC3, cv::Scalar(255, 255, 255));
   const cv::Mat er = auto_canny(refl8, 0.10, 0.5), eo = auto_canny(other8, 0.10, 0.5);

@@ -173,6 +173,14 @@ struct RegistrationReport {
     bool run = false, used = false;  // used: the camera comes from the pose search
     double score_before_px = -1, score_after_px = -1;
   } pose_search;
+  // Set when a session's rig placed the photo (core/session_rig.hpp): the
+  // camera is then the rig's at the photo's pan angle, and the inliers,
+  // coverage and rms above are its own registration's.
+  struct {
+    bool used = false;
+    int shots = 0;                // registered photos the rig was fitted to
+    double own_residual_px = -1;  // the photo's own camera against the rig's, median px
+  } session;
   // The final camera's edge fit: the mean distance, in photo pixels and
   // capped at two scan cells, from the reflectance edges it sees to the
   // photo's edges that run their way (what the edge refinement minimises).
@@ -280,6 +288,16 @@ struct PoseSearch {
 };
 PoseSearch search_pose_on_edges(const Scan& scan, const cv::Mat& photo_bgr,
                                 const TsaiCamera& initial, const PoseSearchOptions& options = {});
+
+// The quality gate's edge figures for a camera that comes from elsewhere
+// (the session's rig at the photo's pan angle): the median and capped mean
+// edge distance between the reflectance and the photo's red channel
+// re-projected by it, its edge contrast and its edge fit (-1 each where
+// there is too little to measure).
+struct CameraCheck {
+  double median_edge_px = -1, mean_edge_px = -1, edge_contrast = -1, edge_fit_px = -1;
+};
+CameraCheck check_camera(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& camera);
 
 // Diagnostics like the paper's figures.
 cv::Mat draw_edge_overlay(const cv::Mat& reflectance8, const cv::Mat& other8, const cv::Mat& mask);

@@ -27,7 +27,7 @@ scanrig_test(core_tests LABEL unit
           core/test_tsai.cpp core/test_memory.cpp
   LIBS scanrig_core)
 scanrig_test(registration_tests LABEL unit ONE_PROCESS
-  SOURCES core/test_registration.cpp
+  SOURCES core/test_registration.cpp core/test_session_rig.cpp
   LIBS scanrig_core scanrig_sim)
 find_package(TinyGLTF REQUIRED)
 scanrig_test(texture_tests LABEL unit

@@ -1,0 +1,272 @@
+#include "core/session_rig.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+
+#include "core/least_squares.hpp"
+
+namespace scanrig {
+namespace {
+
+double median_of(std::vector<double> v) {
+  if (v.empty()) return 1e9;
+  const auto mid = v.begin() + v.size() / 2;
+  std::nth_element(v.begin(), mid, v.end());
+  return *mid;
+}
+
+Eigen::Isometry3d pose_of(const TsaiCamera& c) {
+  Eigen::Isometry3d p = Eigen::Isometry3d::Identity();
+  p.linear() = c.R;
+  p.translation() = c.T;
+  return p;
+}
+
+TsaiCamera with_pose(TsaiCamera c, const Eigen::Isometry3d& p) {
+  c.R = p.linear();
+  c.T = p.translation();
+  return c;
+}
+
+// Median pixel distance between two cameras' projections of the points.
+double discrepancy(const TsaiCamera& a, const TsaiCamera& b,
+                   const std::vector<Eigen::Vector3d>& points) {
+  std::vector<double> d;
+  d.reserve(points.size());
+  for (const auto& X : points) {
+    const auto pa = a.project(X), pb = b.project(X);
+    d.push_back(pa && pb ? (*pa - *pb).norm() : 1e6);
+  }
+  return median_of(std::move(d));
+}
+
+// Shot j's camera carried to shot i's pan angle (j's lens, j's mount).
+TsaiCamera carried(const HeadShot& j, double pan_deg) {
+  const Eigen::Isometry3d from_head = pose_of(j.camera) * head_from_laser(j.pan_deg).inverse();
+  return with_pose(j.camera, from_head * head_from_laser(pan_deg));
+}
+
+}  // namespace
+
+Eigen::Isometry3d head_from_laser(double pan_deg) { return camera_from_laser(pan_deg, {}); }
+
+double rotation_angle_deg(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
+  return Eigen::AngleAxisd(a * b.transpose()).angle() * 180 / std::numbers::pi;
+}
+
+std::vector<Eigen::Vector3d> points_in_view(const Scan& scan, const TsaiCamera& camera,
+                                            int max_points) {
+  std::vector<Eigen::Vector3d> all;
+  for (int r = 0; r < scan.rows; r += 2)
+    for (int c = 0; c < scan.cols; c += 2) {
+      if (!scan.valid(r, c)) continue;
+      const cv::Vec3f v = scan.xyz_m(r, c);
+      const Eigen::Vector3d X(v[0], v[1], v[2]);
+      const auto p = camera.project(X);
+      if (p && p->x() >= 0 && p->y() >= 0 && p->x() <= camera.width - 1 &&
+          p->y() <= camera.height - 1)
+        all.push_back(X);
+    }
+  if (static_cast<int>(all.size()) <= max_points) return all;
+  std::vector<Eigen::Vector3d> out;
+  out.reserve(max_points);
+  for (int k = 0; k < max_points; ++k) out.push_back(all[size_t(k) * all.size() / max_points]);
+  return out;
+}
+
+std::optional<SessionRig> fit_session_rig(std::span<const HeadShot> shots,
+                                          const SessionRigOptions& o) {
+  const int n = static_cast<int>(shots.size());
+  // d(i, j): shot j's camera at shot i's pan angle, against shot i's camera.
+  Eigen::MatrixXd d = Eigen::MatrixXd::Zero(n, n);
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < n; ++j)
+      if (i != j)
+        d(i, j) =
+            discrepancy(carried(shots[j], shots[i].pan_deg), shots[i].camera, shots[i].points);
+  auto agree = [&](int i, int j) { return std::max(d(i, j), d(j, i)) <= o.agree_px; };
+  // The largest agreeing set around one trusted shot; of equal sets, the
+  // tighter.
+  std::vector<int> best;
+  double best_spread = 0;
+  int seed = -1;
+  for (int i = 0; i < n; ++i) {
+    if (shots[i].points.empty() || !shots[i].trusted) continue;
+    std::vector<int> m;
+    double spread = 0;
+    for (int j = 0; j < n; ++j)
+      if (!shots[j].points.empty() && (i == j || agree(i, j))) {
+        m.push_back(j);
+        spread += std::max(d(i, j), d(j, i));
+      }
+    if (m.size() > best.size() || (m.size() == best.size() && spread < best_spread)) {
+      best = std::move(m);
+      best_spread = spread;
+      seed = i;
+    }
+  }
+  const int min_shots = std::max(1, o.min_shots);
+  auto enough = [&](const std::vector<int>& m) {
+    int trusted = 0;
+    for (int i : m) trusted += shots[i].trusted;
+    return static_cast<int>(m.size()) >= min_shots && trusted >= std::max(1, o.min_trusted);
+  };
+  if (!enough(best)) return std::nullopt;
+
+  // One mount and one lens for the members, started from the seed shot's.
+  const TsaiCamera& start = shots[seed].camera;
+  const Eigen::Isometry3d A0 = pose_of(start) * head_from_laser(shots[seed].pan_deg).inverse();
+  const Eigen::Vector3d centre0 = -A0.linear().transpose() * A0.translation();  // on the head
+  const double r2 =
+      0.25 * (double(start.width) * start.width + double(start.height) * start.height);
+  auto rig_at = [&](const Eigen::VectorXd& x) {
+    SessionRig rig;
+    const Eigen::Vector3d w = x.head<3>();
+    const double a = w.norm();
+    const Eigen::Matrix3d R =
+        a > 0 ? Eigen::Matrix3d(Eigen::AngleAxisd(a, w / a).toRotationMatrix() * A0.linear())
+              : A0.linear();
+    const Eigen::Vector3d centre = centre0 + x.segment<3>(3);
+    rig.camera_from_head.linear() = R;
+    rig.camera_from_head.translation() = -R * centre;
+    rig.lens = start;
+    rig.lens.f = start.f * std::exp(x(6));
+    rig.lens.kappa1 = start.kappa1 + x(7) / r2;
+    rig.lens.cx = start.cx + 100 * x(8);
+    rig.lens.cy = start.cy + 100 * x(9);
+    rig.lens.sx = start.sx * std::exp(x(10));
+    rig.lens.R = Eigen::Matrix3d::Identity();
+    rig.lens.T = Eigen::Vector3d::Zero();
+    return rig;
+  };
+  // The members' own projections, the targets.
+  std::vector<std::vector<Eigen::Vector2d>> target(n);
+  for (int i = 0; i < n; ++i)
+    for (const auto& X : shots[i].points) {
+      const auto p = shots[i].camera.project(X);
+      target[i].push_back(p ? *p : Eigen::Vector2d(-1e6, -1e6));
+    }
+  Eigen::VectorXd x = Eigen::VectorXd::Zero(11);
+  std::vector<int> members = best;
+  SessionRig rig;
+  std::vector<int> fitted;
+  for (int round = 0; round < 3; ++round) {
+    int m = 0;
+    for (int i : members) m += static_cast<int>(shots[i].points.size());
+    auto res = [&](const Eigen::VectorXd& xx) {
+      const SessionRig r = rig_at(xx);
+      Eigen::VectorXd e(2 * m);
+      int k = 0;
+      for (int i : members) {
+        const TsaiCamera c = predict_camera(r, shots[i].pan_deg);
+        for (size_t p = 0; p < shots[i].points.size(); ++p) {
+          const auto q = c.project(shots[i].points[p]);
+          // Cut at 20 px: a point the lens folds back costs like one far off.
+          const Eigen::Vector2d dq =
+              q ? Eigen::Vector2d(*q - target[i][p]) : Eigen::Vector2d(20, 20);
+          e(k++) = std::clamp(dq.x(), -20.0, 20.0);
+          e(k++) = std::clamp(dq.y(), -20.0, 20.0);
+        }
+      }
+      return e;
+    };
+    LmOptions lo;
+    lo.max_iterations = 50;
+    lo.relative_tolerance = 1e-8;
+    levenberg_marquardt(res, x, lo);
+    rig = rig_at(x);
+    fitted = members;
+    rig.residual_px.assign(n, 1e9);
+    std::vector<int> next;
+    for (int i = 0; i < n; ++i) {
+      if (shots[i].points.empty()) continue;
+      rig.residual_px[i] =
+          discrepancy(predict_camera(rig, shots[i].pan_deg), shots[i].camera, shots[i].points);
+      if (rig.residual_px[i] <= o.member_px) next.push_back(i);
+    }
+    if (!enough(next)) return std::nullopt;
+    if (next == members) break;
+    members = std::move(next);
+  }
+  rig.members = fitted;
+  return rig;
+}
+
+std::optional<SessionRig> fit_session_rig(const Scan& scan,
+                                          std::span<const std::optional<double>> pan_deg,
+                                          std::span<const RegistrationReport* const> reports,
+                                          const SessionRigOptions& options) {
+  std::vector<HeadShot> shots;
+  std::vector<int> photo_of;
+  for (size_t i = 0; i < reports.size() && i < pan_deg.size(); ++i) {
+    const RegistrationReport* r = reports[i];
+    if (!r || !r->camera || !pan_deg[i]) continue;
+    shots.push_back({*pan_deg[i], *r->camera, points_in_view(scan, *r->camera), r->success});
+    photo_of.push_back(static_cast<int>(i));
+  }
+  auto rig = fit_session_rig(shots, options);
+  if (!rig) return rig;
+  std::vector<double> residual(reports.size(), 1e9);
+  for (size_t k = 0; k < shots.size(); ++k) residual[size_t(photo_of[k])] = rig->residual_px[k];
+  for (int& m : rig->members) m = photo_of[size_t(m)];
+  rig->residual_px = std::move(residual);
+  return rig;
+}
+
+void apply_session_rig(const Scan& scan, const cv::Mat& photo_bgr, double pan_deg,
+                       const SessionRig& rig, RegistrationReport& rep,
+                       const RegistrationOptions& gate) {
+  const TsaiCamera cam = predict_camera(rig, pan_deg);
+  const CameraCheck ck = check_camera(scan, photo_bgr, cam);
+  rep.session.shots = static_cast<int>(rig.members.size());
+  if (rep.camera)
+    rep.session.own_residual_px = discrepancy(cam, *rep.camera, points_in_view(scan, *rep.camera));
+  RegistrationReport::Candidate c;
+  c.source = "session rig";
+  c.camera = cam;
+  c.edge_contrast = ck.edge_contrast;
+  c.mean_edge_px = ck.mean_edge_px;
+  c.edge_fit_px = ck.edge_fit_px;
+  const std::string fitted =
+      "the session's rig (fitted to " + std::to_string(rep.session.shots) + " registered photos)";
+  std::string why;
+  if (ck.median_edge_px < 0 || ck.edge_contrast < 0)
+    why = "too few edges to check it";
+  else if (ck.edge_contrast < gate.gate_min_edge_contrast)
+    why = "edge contrast " + std::to_string(ck.edge_contrast) + " < " +
+          std::to_string(gate.gate_min_edge_contrast);
+  else if (ck.median_edge_px > gate.gate_median_edge_px)
+    why = "median edge distance " + std::to_string(ck.median_edge_px) + " px above the gate of " +
+          std::to_string(gate.gate_median_edge_px) + " px";
+  c.success = why.empty();
+  c.reason = c.success ? "agrees with the photo" : why;
+  rep.candidates.push_back(c);
+  if (!c.success) {
+    rep.reason += "; " + fitted + " at pan " + std::to_string(pan_deg) +
+                  " deg does not agree with the photo (" + why +
+                  "): a photo of another place, or a wrong pan angle?";
+    return;
+  }
+  const bool own_passed = rep.success;
+  rep.session.used = true;
+  rep.success = true;
+  rep.camera = cam;
+  rep.exported = to_opencv(cam);
+  rep.median_edge_after_px = ck.median_edge_px;
+  rep.mean_edge_after_px = ck.mean_edge_px;
+  rep.edge_contrast = ck.edge_contrast;
+  rep.edge_fit_px = ck.edge_fit_px;
+  std::string own = own_passed ? "its own registration passed" : "its own registration failed";
+  if (rep.session.own_residual_px >= 0)
+    own += " and is " + std::to_string(rep.session.own_residual_px) + " px from it";
+  rep.reason = "placed by " + fitted + ": median edge distance " +
+               std::to_string(ck.median_edge_px) + " px, edge contrast " +
+               std::to_string(ck.edge_contrast) + "; " + own;
+}
+
+TsaiCamera predict_camera(const SessionRig& rig, double pan_deg) {
+  return with_pose(rig.lens, rig.camera_from_head * head_from_laser(pan_deg));
+}
+
+}  // namespace scanrig

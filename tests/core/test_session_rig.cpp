@@ -1,0 +1,206 @@
+// The session's rig: one mount and one lens fitted to a session's
+// registered photos, and photos placed by it from their pan angles.
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "core/session_rig.hpp"
+#include "simulators/station.hpp"
+
+namespace scanrig {
+namespace {
+
+constexpr double kDeg = M_PI / 180;
+
+TsaiCamera true_lens() {
+  TsaiCamera c;
+  c.width = 1536;
+  c.height = 1024;
+  c.f = 1432;
+  c.kappa1 = -4e-8;
+  c.cx = 780;
+  c.cy = 497;
+  c.sx = 1.001;
+  return c;
+}
+
+CameraMount true_mount() {
+  CameraMount m;
+  m.offset_m = {0.05, 0.01, 0.27};
+  m.yaw_deg = 1.3;
+  m.pitch_deg = -0.8;
+  m.roll_deg = 0.6;
+  return m;
+}
+
+TsaiCamera at_pan(const TsaiCamera& lens, const CameraMount& mount, double pan_deg) {
+  TsaiCamera c = lens;
+  const Eigen::Isometry3d pose = camera_from_laser(pan_deg, mount);
+  c.R = pose.linear();
+  c.T = pose.translation();
+  return c;
+}
+
+// Points the camera sees, 4 to 15 m away, over its whole photo.
+std::vector<Eigen::Vector3d> seen_points(const TsaiCamera& c, std::mt19937& g) {
+  std::uniform_real_distribution<double> u(0, 1);
+  std::vector<Eigen::Vector3d> pts;
+  for (int k = 0; k < 150; ++k) {
+    const Eigen::Vector2d px(u(g) * (c.width - 1), u(g) * (c.height - 1));
+    const Eigen::Vector2d s = c.undistorted_sensor(px);
+    const Eigen::Vector3d ray(s.x() / c.f, s.y() / c.f, 1);
+    const Eigen::Vector3d xc = ray * (4 + 11 * u(g));
+    pts.push_back(c.R.transpose() * (xc - c.T));
+  }
+  return pts;
+}
+
+double median_distance(const TsaiCamera& a, const TsaiCamera& b,
+                       const std::vector<Eigen::Vector3d>& pts) {
+  std::vector<double> d;
+  for (const auto& X : pts) {
+    const auto pa = a.project(X), pb = b.project(X);
+    d.push_back(pa && pb ? (*pa - *pb).norm() : 1e6);
+  }
+  std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
+  return d[d.size() / 2];
+}
+
+// What one photo's registration gives: the right camera up to a principal
+// point off by up to 10 px with the rotation that makes up for it (the
+// trade a single photo cannot settle) and a few hundredths of a degree.
+TsaiCamera registered(const TsaiCamera& truth, std::mt19937& g) {
+  std::uniform_real_distribution<double> u(-1, 1);
+  TsaiCamera c = truth;
+  const double dx = 10 * u(g), dy = 10 * u(g);
+  c.cx += dx;
+  c.cy += dy;
+  const Eigen::Matrix3d make_up =
+      (Eigen::AngleAxisd(-std::atan(dx / c.f), Eigen::Vector3d::UnitY()) *
+       Eigen::AngleAxisd(std::atan(dy / c.f), Eigen::Vector3d::UnitX()))
+          .toRotationMatrix();
+  const Eigen::Matrix3d noise =
+      Eigen::AngleAxisd(0.03 * kDeg, Eigen::Vector3d(u(g), u(g), u(g)).normalized())
+          .toRotationMatrix();
+  const Eigen::Vector3d centre = -truth.R.transpose() * truth.T;
+  c.R = noise * make_up * truth.R;
+  c.T = -c.R * centre;
+  return c;
+}
+
+TEST(SessionRig, FitsOneMountAndLensToPhotosThatEachTradeRotationForPrincipalPoint) {
+  std::mt19937 g(5);
+  const TsaiCamera lens = true_lens();
+  const CameraMount mount = true_mount();
+  std::vector<HeadShot> shots;
+  for (int k = 0; k < 10; ++k) {
+    const double pan = 15 + 30 * k;
+    const TsaiCamera truth = at_pan(lens, mount, pan);
+    shots.push_back({pan, registered(truth, g), seen_points(truth, g)});
+  }
+  // Two wrong registrations: turned by a degree and a half.
+  for (int k : {3, 7}) {
+    const Eigen::Matrix3d off =
+        Eigen::AngleAxisd(1.5 * kDeg, Eigen::Vector3d::UnitY()).toRotationMatrix();
+    shots[k].camera.R = off * shots[k].camera.R;
+  }
+  const auto rig = fit_session_rig(shots);
+  ASSERT_TRUE(rig);
+  EXPECT_EQ(rig->members, (std::vector<int>{0, 1, 2, 4, 5, 6, 8, 9}));
+  EXPECT_GT(rig->residual_px[3], 20);
+  EXPECT_LT(rig->residual_px[0], 3);
+  // At pan angles no photo had, the rig's camera is closer to the truth
+  // than the photos' own cameras were to theirs, on average.
+  double own = 0;
+  for (int k : rig->members) {
+    const TsaiCamera truth = at_pan(lens, mount, shots[k].pan_deg);
+    own += median_distance(shots[k].camera, truth, shots[k].points) / rig->members.size();
+  }
+  EXPECT_GT(own, 0.8);
+  for (double pan : {0.0, 100.0, 200.0}) {
+    const TsaiCamera truth = at_pan(lens, mount, pan);
+    const auto pts = seen_points(truth, g);
+    EXPECT_LT(median_distance(predict_camera(*rig, pan), truth, pts), 0.8 * own) << "pan " << pan;
+  }
+  // The lens as well: its focal length within a percent.
+  EXPECT_NEAR(rig->lens.f, lens.f, 0.01 * lens.f);
+}
+
+TEST(SessionRig, NeedsThreePhotosThatAgree) {
+  std::mt19937 g(6);
+  const TsaiCamera lens = true_lens();
+  const CameraMount mount = true_mount();
+  std::vector<HeadShot> shots;
+  for (int k = 0; k < 4; ++k) {
+    const double pan = 20 + 40 * k;
+    const TsaiCamera truth = at_pan(lens, mount, pan);
+    shots.push_back({pan, registered(truth, g), seen_points(truth, g)});
+  }
+  for (int k : {1, 3}) {  // two photos wrong in two different ways
+    const Eigen::Matrix3d off =
+        Eigen::AngleAxisd((k == 1 ? 2 : -3) * kDeg, Eigen::Vector3d::UnitX()).toRotationMatrix();
+    shots[k].camera.R = off * shots[k].camera.R;
+  }
+  EXPECT_FALSE(fit_session_rig(shots));
+  shots.resize(1);
+  EXPECT_FALSE(fit_session_rig(shots));
+  EXPECT_FALSE(fit_session_rig(std::vector<HeadShot>{}));
+}
+
+// On a simulated farmhouse, where a photo of a road and a horizon cannot be
+// placed alone: four registered photos place the others by their pan angles.
+TEST(SessionRig, PlacesPhotosByThePanAngleAndRefusesOnesThatDisagree) {
+  sim::StationOptions o;
+  o.seed = 1008;  // farmhouse; photo 2 is horizon, grass and a road (bench/ fails it alone)
+  o.photos = 12;
+  o.scene = sim::SceneKind::kFarmhouse;
+  o.only_photos = {2, 5, 6, 9, 10, 11};
+  const sim::Station st = sim::simulate_station(o);
+  std::mt19937 g(7);
+  std::vector<RegistrationReport> reps(12);
+  std::vector<std::optional<double>> pans(12);
+  std::vector<const RegistrationReport*> ptrs(12, nullptr);
+  for (int k : {6, 9, 10, 11}) {  // "registered" alone: the truth give or take
+    reps[k].success = true;
+    reps[k].camera = registered(from_opencv(st.shots[k].truth).camera, g);
+  }
+  for (int k = 0; k < 12; ++k) {
+    pans[k] = st.shots[k].pan_deg;
+    ptrs[k] = &reps[k];
+  }
+  const auto rig = fit_session_rig(st.scan, pans, ptrs);
+  ASSERT_TRUE(rig);
+  EXPECT_EQ(rig->members, (std::vector<int>{6, 9, 10, 11}));
+
+  // Photo 2, whose own registration failed, at its own pan angle.
+  RegistrationReport rep;
+  rep.reason = "too few inliers";
+  apply_session_rig(st.scan, st.shots[2].image, st.shots[2].pan_deg, *rig, rep);
+  EXPECT_TRUE(rep.success) << rep.reason;
+  EXPECT_TRUE(rep.session.used);
+  EXPECT_EQ(rep.session.shots, 4);
+  ASSERT_TRUE(rep.camera && rep.exported);
+  const auto truth = from_opencv(st.shots[2].truth).camera;
+  EXPECT_LT(median_distance(*rep.camera, truth, points_in_view(st.scan, truth)), 2.0);
+  EXPECT_NE(rep.reason.find("session's rig"), std::string::npos) << rep.reason;
+  ASSERT_FALSE(rep.candidates.empty());
+  EXPECT_EQ(rep.candidates.back().source, "session rig");
+
+  // Photo 5's image recorded with photo 2's pan angle (a wrong angle, or a
+  // photo of something else): the rig's camera does not fit it.
+  RegistrationReport wrong;
+  wrong.reason = "too few inliers";
+  apply_session_rig(st.scan, st.shots[5].image, st.shots[2].pan_deg, *rig, wrong);
+  EXPECT_FALSE(wrong.success);
+  EXPECT_FALSE(wrong.session.used);
+  EXPECT_NE(wrong.reason.find("does not agree"), std::string::npos) << wrong.reason;
+
+  // A blank photo is not placed either.
+  RegistrationReport blank;
+  apply_session_rig(st.scan, cv::Mat(1024, 1536, CV_8UC3, cv::Scalar(90, 90, 90)),
+                    st.shots[2].pan_deg, *rig, blank);
+  EXPECT_FALSE(blank.success);
+}
+
+}  // namespace
+}  // namespace scanrig
