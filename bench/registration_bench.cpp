@@ -1,7 +1,9 @@
 // Registration accuracy against ground truth over many seeded stations, in
-// the three placement modes (user rectangle, pan angle, nothing), with the
+// the three placement modes (user rectangle, pan angle, nothing) and the
+// session mode (the pan mode, then every photo placed by the rig fitted to
+// the station's registered photos: core/session_rig.hpp), with the
 // per-stage times at the paper's resolution. Prints a table, writes JSON.
-// Usage: registration_bench [--stations N] [--photos K] [--modes rect,pan,none]
+// Usage: registration_bench [--stations N] [--photos K] [--modes rect,pan,none,session]
 //                           [--ransac ours|paper] [--json FILE] [--diagnose]
 //                           [--first-seed S] [--real DIR|none]
 //                           [--scanner lms-z210|multibeam]
@@ -12,6 +14,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <map>
@@ -28,6 +31,7 @@
 #include "core/photo.hpp"
 #include "core/ptx.hpp"
 #include "core/registration.hpp"
+#include "core/session_rig.hpp"
 #include "simulators/station.hpp"
 #include "tools/register.hpp"
 
@@ -131,7 +135,7 @@ void real_rows(const std::string& dir, const std::vector<std::string>& modes, nl
   std::printf("%-5s %5s %7s %7s %7s %7s %6s  %s\n", "mode", "gate", "med px", "p95 px", "rot deg",
               "ctr m", "total", "reason");
   for (const std::string& mode : modes) {
-    if (mode == "rect") continue;  // no user here to draw one
+    if (mode == "rect" || mode == "session") continue;  // no user to draw one; one photo
     RegisterInputs in;
     in.intrinsics = *truth;
     if (mode == "pan") {
@@ -201,6 +205,13 @@ int main(int argc, char** argv) {
     std::stringstream ss(modes_arg);
     for (std::string m; std::getline(ss, m, ',');) modes.push_back(m);
   }
+  // The session mode needs the pan mode's registrations first.
+  const bool session = std::find(modes.begin(), modes.end(), "session") != modes.end();
+  std::vector<std::string> run_modes;
+  for (const std::string& m : modes)
+    if (m != "session") run_modes.push_back(m);
+  if (session && std::find(run_modes.begin(), run_modes.end(), "pan") == run_modes.end())
+    run_modes.push_back("pan");
   std::map<std::string, std::vector<Sample>> results;
   cv::Size scan_size, photo_size;
   nlohmann::json per_photo = nlohmann::json::array();
@@ -230,9 +241,62 @@ int main(int argc, char** argv) {
       photo_size = st.shots.front().image.size();
     }
     std::mt19937 g(so.seed);
+    // A registration's figures, and each camera it weighed, against the truth.
+    auto fill = [&](const RegistrationReport& rep, const sim::Shot& shot, Sample& s) {
+      s.success = rep.success;
+      s.edge_px = rep.median_edge_after_px;
+      s.inliers = rep.inliers;
+      s.edge_mean = rep.mean_edge_after_px;
+      s.coverage = rep.inlier_coverage;
+      s.rms = rep.rms_px;
+      s.reason = rep.reason;
+      s.contrast = rep.edge_contrast;
+      s.turn_deg = rep.turn_from_rig_deg;
+      s.edge_fit = rep.edge_fit_px;
+      for (const auto& c : multibeam ? decltype(rep.candidates){} : rep.candidates) {
+        Sample t;
+        if (c.camera) score(st.scan, shot.truth, *c.camera, t);
+        nlohmann::json j = candidate_json(c);
+        j["median_px"] = t.median_px;  // against the truth
+        s.candidates.push_back(j);
+      }
+      if (multibeam && rep.exported)
+        score(st.scan, shot.truth, rep.exported->camera, s);
+      else if (rep.camera)
+        score(st.scan, shot.truth, *rep.camera, s);
+    };
+    auto record = [&](const std::string& mode, int p, const Sample& s) {
+      results[mode].push_back(s);
+      per_photo.push_back({{"station", so.seed},
+                           {"photo", p},
+                           {"mode", mode},
+                           {"success", s.success},
+                           {"median_px", s.median_px},
+                           {"p95_px", s.p95_px},
+                           {"rot_deg", s.rot_deg},
+                           {"centre_m", s.centre_m},
+                           {"edge_px", s.edge_px},
+                           {"edge_mean_px", s.edge_mean},
+                           {"coverage", s.coverage},
+                           {"rms_px", s.rms},
+                           {"inliers", s.inliers},
+                           {"edge_contrast", s.contrast},
+                           {"turn_from_rig_deg", s.turn_deg},
+                           {"edge_fit_px", s.edge_fit},
+                           {"candidates", s.candidates}});
+      std::fprintf(stderr,
+                   "station %d photo %2d %-4s: %s median %.1f px rot %.2f deg inliers %d cover "
+                   "%.2f rms %.2f edge %.2f contrast %.2f turn %.1f%s%s\n",
+                   so.seed, p, mode.c_str(), s.success ? "ok  " : "FAIL", s.median_px, s.rot_deg,
+                   s.inliers, s.coverage, s.rms, s.edge_mean, s.contrast, s.turn_deg,
+                   s.success ? "" : " -- ", s.success ? "" : s.reason.c_str());
+    };
+    // The pan mode's reports, for the session mode's second pass.
+    std::vector<std::optional<RegistrationReport>> pan_reps(photos);
+    std::vector<double> pan_total_s(photos, 0);
     for (int p = 0; p < photos; ++p) {
       const sim::Shot& shot = st.shots[p];
-      for (const std::string& mode : modes) {
+      for (const std::string& mode : run_modes) {
         std::optional<Placement> place;
         RegistrationOptions ro;
         if (paper_ransac) {
@@ -281,27 +345,11 @@ int main(int argc, char** argv) {
           s.times = rep.times;
           s.times.total_s =
               std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-          s.success = rep.success;
-          s.edge_px = rep.median_edge_after_px;
-          s.inliers = rep.inliers;
-          s.edge_mean = rep.mean_edge_after_px;
-          s.coverage = rep.inlier_coverage;
-          s.rms = rep.rms_px;
-          s.reason = rep.reason;
-          s.contrast = rep.edge_contrast;
-          s.turn_deg = rep.turn_from_rig_deg;
-          s.edge_fit = rep.edge_fit_px;
-          for (const auto& c : multibeam ? decltype(rep.candidates){} : rep.candidates) {
-            Sample t;
-            if (c.camera) score(st.scan, shot.truth, *c.camera, t);
-            nlohmann::json j = candidate_json(c);
-            j["median_px"] = t.median_px;  // against the truth
-            s.candidates.push_back(j);
+          if (mode == "pan") {
+            pan_reps[p] = rep;
+            pan_total_s[p] = s.times.total_s;
           }
-          if (multibeam && rep.exported)
-            score(st.scan, shot.truth, rep.exported->camera, s);
-          else if (rep.camera)
-            score(st.scan, shot.truth, *rep.camera, s);
+          fill(rep, shot, s);
           if (diagnose) {
             std::vector<double> ex, ey, en;
             for (size_t i = 0; i < rep.matches.size(); ++i) {
@@ -359,30 +407,44 @@ int main(int argc, char** argv) {
                          en.size(), pct(en, 0.5), pct(ex, 0.5), pct(ey, 0.5), pct(en, 0.9));
           }
         }
-        results[mode].push_back(s);
-        per_photo.push_back({{"station", so.seed},
-                             {"photo", p},
-                             {"mode", mode},
-                             {"success", s.success},
-                             {"median_px", s.median_px},
-                             {"p95_px", s.p95_px},
-                             {"rot_deg", s.rot_deg},
-                             {"centre_m", s.centre_m},
-                             {"edge_px", s.edge_px},
-                             {"edge_mean_px", s.edge_mean},
-                             {"coverage", s.coverage},
-                             {"rms_px", s.rms},
-                             {"inliers", s.inliers},
-                             {"edge_contrast", s.contrast},
-                             {"turn_from_rig_deg", s.turn_deg},
-                             {"edge_fit_px", s.edge_fit},
-                             {"candidates", s.candidates}});
-        std::fprintf(stderr,
-                     "station %d photo %2d %-4s: %s median %.1f px rot %.2f deg inliers %d cover "
-                     "%.2f rms %.2f edge %.2f contrast %.2f turn %.1f%s%s\n",
-                     so.seed, p, mode.c_str(), s.success ? "ok  " : "FAIL", s.median_px, s.rot_deg,
-                     s.inliers, s.coverage, s.rms, s.edge_mean, s.contrast, s.turn_deg,
-                     s.success ? "" : " -- ", s.success ? "" : s.reason.c_str());
+        if (std::find(modes.begin(), modes.end(), mode) != modes.end()) record(mode, p, s);
+      }
+    }
+    if (session) {
+      // The session mode: the pan mode's registrations, then the rig fitted
+      // to those that passed, and every photo placed by it where it agrees
+      // (as `scanrig process` and the daemon do it).
+      const auto t0 = std::chrono::steady_clock::now();
+      std::vector<std::optional<double>> pans;
+      std::vector<const RegistrationReport*> ptrs;
+      for (int p = 0; p < photos; ++p) {
+        pans.push_back(st.shots[p].pan_deg);
+        ptrs.push_back(pan_reps[p] ? &*pan_reps[p] : nullptr);
+      }
+      const auto rig = fit_session_rig(st.scan, pans, ptrs);
+      const double fit_s =
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      std::fprintf(
+          stderr, "station %d session: %s\n", so.seed,
+          rig ? ("rig fitted to " + std::to_string(rig->members.size()) + " photos").c_str()
+              : "no rig (too few registered photos agree)");
+      for (int p = 0; p < photos; ++p) {
+        if (!pan_reps[p]) continue;
+        const sim::Shot& shot = st.shots[p];
+        const auto t1 = std::chrono::steady_clock::now();
+        RegistrationReport rep = *pan_reps[p];
+        RegisterInputs in;
+        in.rig = st.nominal;
+        in.pan_deg = shot.pan_deg;
+        if (multibeam) in.intrinsics = shot.truth;
+        if (rig) place_by_session(st.scan, Photo{shot.image, {}, {}}, in, *rig, rep);
+        Sample s;
+        fill(rep, shot, s);
+        s.times = rep.times;
+        s.times.total_s =
+            pan_total_s[p] + fit_s / photos +
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count();
+        record("session", p, s);
       }
     }
   }
@@ -391,7 +453,7 @@ int main(int argc, char** argv) {
       "%d x %d photos%s)\n",
       stations, photos, multibeam ? "64-beam lidar, outdoors" : "LMS-Z210", scan_size.width,
       scan_size.height, photo_size.width, photo_size.height, multibeam ? ", lens given" : "");
-  std::printf("%-5s %6s %6s %6s %7s %7s %7s %7s %7s %6s | %5s %5s %5s %5s %5s %5s %5s\n", "mode",
+  std::printf("%-7s %6s %6s %6s %7s %7s %7s %7s %7s %6s | %5s %5s %5s %5s %5s %5s %5s\n", "mode",
               "gate", "<2px", "wrong", "med px", "med ok", "p95 px", "rot deg", "ctr m", "edge",
               "resc", "match", "calib", "iter", "edge", "pose", "total");
   nlohmann::json summary = nlohmann::json::object();
@@ -421,7 +483,7 @@ int main(int argc, char** argv) {
     }
     const double n = double(v.size());
     std::printf(
-        "%-5s %5.0f%% %5.0f%% %6d %7.2f %7.2f %7.2f %7.2f %7.3f %6.2f | %5.2f %5.2f %5.2f %5.2f "
+        "%-7s %5.0f%% %5.0f%% %6d %7.2f %7.2f %7.2f %7.2f %7.3f %6.2f | %5.2f %5.2f %5.2f %5.2f "
         "%5.2f %5.2f %5.2f\n",
         mode.c_str(), 100 * ok / n, 100 * under2 / n, wrong, pct(med, 0.5), pct(med_ok, 0.5),
         pct(p95, 0.5), pct(rot, 0.5), pct(ctr, 0.5), pct(edge, 0.5), pct(tr, 0.5), pct(tm, 0.5),

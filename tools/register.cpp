@@ -161,15 +161,55 @@ Result<RegistrationReport> register_with_rig(const Scan& scan, const Photo& phot
   return rep;
 }
 
-Result<RegistrationReport> register_and_write(const Scan& scan, const Photo& photo_in,
+std::optional<double> session_pan(const Photo& photo, const RegisterInputs& in) {
+  if (in.rect) return std::nullopt;
+  if (in.pan_deg) return in.pan_deg;
+  return in.rig ? photo.pan_deg : std::nullopt;
+}
+
+void place_by_session(const Scan& scan, const Photo& photo, const RegisterInputs& in,
+                      const SessionRig& rig, RegistrationReport& rep) {
+  const std::optional<double> pan = session_pan(photo, in);
+  if (!pan) return;
+  const PreparedPhoto prepared = prepare(photo, in);
+  const bool before = rep.session.used;
+  apply_session_rig(scan, prepared.photo.bgr, *pan, rig, rep);
+  if (rep.session.used && !before) restore_lens(prepared, rep);
+}
+
+RegistrationReport place_by_session_alone(const Scan& scan, const Photo& photo,
+                                          const RegisterInputs& in, const SessionRig& rig) {
+  RegistrationReport rep;
+  rep.reason = "not registered alone";
+  const std::optional<double> pan = session_pan(photo, in);
+  if (!pan || !in.rig) {
+    rep.reason += "; no pan angle for the session's rig";
+    return rep;
+  }
+  // The pan angle's placement, for the report and the pictures.
+  if (auto place =
+          predict_placement(scan, photo.bgr.size(), in.rig->camera.focal_px, in.rig->mount, *pan)) {
+    rep.placement = *place;
+    rep.rescale.transform = place->transform;
+  }
+  place_by_session(scan, photo, in, rig, rep);
+  return rep;
+}
+
+Result<RegistrationReport> register_and_write(const Scan& scan, const Photo& photo,
                                               const RegisterInputs& in,
                                               const std::string& out_dir) {
+  auto registered = register_with_rig(scan, photo, in);
+  if (!registered) return registered;
+  if (auto w = write_registration(scan, photo, in, *registered, out_dir); !w)
+    return std::unexpected(w.error());
+  return registered;
+}
+
+Result<void> write_registration(const Scan& scan, const Photo& photo_in, const RegisterInputs& in,
+                                const RegistrationReport& rep, const std::string& out_dir) {
   const PreparedPhoto prepared = prepare(photo_in, in);
   const Photo* photo = &prepared.photo;  // the pictures show what was registered
-  auto registered = register_prepared(scan, prepared, in);
-  if (!registered) return registered;
-  restore_lens(prepared, *registered);
-  const RegistrationReport& rep = *registered;
   std::error_code ec;
   std::filesystem::create_directories(out_dir, ec);
   if (ec) return fail(ErrorCode::kIo, out_dir + ": cannot create: " + ec.message());
@@ -238,6 +278,10 @@ Result<RegistrationReport> register_and_write(const Scan& scan, const Photo& pho
                         {"score_before_px", q.score_before_px},
                         {"score_after_px", q.score_after_px}};
   j["edge_fit_px"] = rep.edge_fit_px;
+  if (rep.session.shots > 0)
+    j["session"] = {{"used", rep.session.used},
+                    {"shots", rep.session.shots},
+                    {"own_residual_px", rep.session.own_residual_px}};
   nlohmann::json cands = nlohmann::json::array();
   for (const auto& c : rep.candidates) cands.push_back(candidate_json(c));
   j["candidates"] = cands;
@@ -268,7 +312,7 @@ Result<RegistrationReport> register_and_write(const Scan& scan, const Photo& pho
     cv::imwrite(out_dir + "/matches.png",
                 draw_matches(refl8, photo->bgr, rep.matches, rep.inlier_mask));
   }
-  return rep;
+  return {};
 }
 
 nlohmann::json candidate_json(const RegistrationReport::Candidate& c) {

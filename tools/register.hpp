@@ -13,6 +13,7 @@
 #include "core/photo.hpp"
 #include "core/registration.hpp"
 #include "core/scan.hpp"
+#include "core/session_rig.hpp"
 
 namespace scanrig {
 
@@ -43,6 +44,23 @@ Result<RegistrationReport> register_with_rig(const Scan& scan, const Photo& phot
                                              const RegisterInputs& in);
 Result<RegistrationReport> register_and_write(const Scan& scan, const Photo& photo,
                                               const RegisterInputs& in, const std::string& out_dir);
+// camera.yml, report.json and the pictures of a registration with these
+// inputs (register_and_write's second half).
+Result<void> write_registration(const Scan& scan, const Photo& photo, const RegisterInputs& in,
+                                const RegistrationReport& report, const std::string& out_dir);
+
+// A session's second pass (core/session_rig.hpp) over a photo that
+// register_with_rig registered with these inputs: placed by the rig at its
+// pan angle (given, or from its metadata) when it agrees with it. Nothing
+// happens without a pan angle.
+std::optional<double> session_pan(const Photo& photo, const RegisterInputs& in);
+void place_by_session(const Scan& scan, const Photo& photo, const RegisterInputs& in,
+                      const SessionRig& rig, RegistrationReport& report);
+// The same for a photo not registered alone (the daemon, once it has a
+// rig): a report with the pan angle's placement and, if the photo agrees,
+// the rig's camera.
+RegistrationReport place_by_session_alone(const Scan& scan, const Photo& photo,
+                                          const RegisterInputs& in, const SessionRig& rig);
 
 // One camera the registration weighed, as report.json lists it under
 // "candidates" (the benchmark adds its error against the truth).

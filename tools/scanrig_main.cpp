@@ -65,6 +65,8 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   proc->add_option("--threads", pa.threads, "photos registered at once (0: up to 2)")
       ->capture_default_str();
+  proc->add_flag("!--no-session", pa.session,
+                 "keep each photo's own registration (no rig fitted to the session's photos)");
 
   CLI11_PARSE(app, argc, argv);
   if (*tex) return scanrig::run_texture(ta, std::cout, std::cerr);

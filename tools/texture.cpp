@@ -245,8 +245,7 @@ int run_process(const ProcessArgs& a, std::ostream& out, std::ostream& err) {
       pans[i] = photo->pan_deg;
       RegisterInputs in;
       in.rig = *rig;
-      auto r = register_and_write(scan, *photo, in,
-                                  (fs::path(a.out_dir) / "registration" / name).string());
+      auto r = register_with_rig(scan, *photo, in);
       if (r)
         reps[i] = std::move(*r);
       else
@@ -269,6 +268,52 @@ int run_process(const ProcessArgs& a, std::ostream& out, std::ostream& err) {
     else
       out << line.str() << "\n";
   });
+
+  // The session's rig (core/session_rig.hpp): one mount and lens fitted to
+  // the photos that registered, then every photo with a pan angle placed by
+  // it where it agrees with the photo; then each photo's outputs.
+  std::optional<SessionRig> session;
+  if (a.session) {
+    std::vector<const RegistrationReport*> ptrs;
+    for (const auto& r : reps) ptrs.push_back(r ? &*r : nullptr);
+    session = fit_session_rig(scan, pans, ptrs);
+  }
+  int own_passed = 0, placed = 0, rescued = 0;
+  for (const auto& r : reps) own_passed += r && r->success;
+  std::vector<std::string> write_problems(n);
+  parallel_for(n, workers, [&](int i) {
+    if (!reps[i]) return;
+    auto photo = read_photo(photos[i]);
+    if (!photo) {
+      write_problems[i] = photo.error().message;
+      return;
+    }
+    RegisterInputs in;
+    in.rig = *rig;
+    if (session) {
+      const bool before = reps[i]->success;
+      place_by_session(scan, *photo, in, *session, *reps[i]);
+      std::lock_guard lock(print);
+      placed += reps[i]->session.used;
+      rescued += reps[i]->session.used && !before;
+    }
+    const std::string name = photo_name(photos[i]);
+    if (auto w = write_registration(scan, *photo, in, *reps[i],
+                                    (fs::path(a.out_dir) / "registration" / name).string());
+        !w)
+      write_problems[i] = w.error().message;
+  });
+  for (int i = 0; i < n; ++i)
+    if (!write_problems[i].empty()) return bad(write_problems[i]);
+  if (!a.session)
+    out << "session rig: off (--no-session)\n";
+  else if (!session)
+    out << "session rig: none (" << own_passed
+        << " photo(s) registered alone; 3 that agree are needed)\n";
+  else
+    out << "session rig: fitted to " << session->members.size() << " of " << own_passed
+        << " photo(s) registered alone; " << placed << " photo(s) placed by it (" << rescued
+        << " that failed alone)\n";
 
   // Texture from the photos that passed the gate, one photo in memory at a time.
   out << "texturing (" << blend_mode_name(opt.blend) << " blending)\n";
@@ -309,9 +354,12 @@ int run_process(const ProcessArgs& a, std::ostream& out, std::ostream& err) {
     } else {
       const RegistrationReport& r = *reps[i];
       registered += r.success;
-      row << std::left << std::setw(12) << (r.success ? "registered" : "FAILED") << std::right
-          << std::setw(8) << r.inliers << std::setw(10) << fixed(r.median_edge_after_px, 1)
-          << std::setw(9) << fixed(r.rms_px, 2);
+      row << std::left << std::setw(12)
+          << (!r.success       ? "FAILED"
+              : r.session.used ? "by the rig"
+                               : "registered")
+          << std::right << std::setw(8) << r.inliers << std::setw(10)
+          << fixed(r.median_edge_after_px, 1) << std::setw(9) << fixed(r.rms_px, 2);
       if (pr && pr->used)
         row << std::setw(13) << pr->cells_seen << "  " << fixed(pr->gain[2], 2) << " "
             << fixed(pr->gain[1], 2) << " " << fixed(pr->gain[0], 2) << std::setw(14)

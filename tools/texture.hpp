@@ -25,6 +25,9 @@ struct ProcessArgs {
   std::string blend = "multiband";
   int zoom = 1;
   int threads = 0;
+  // Place the photos by the rig fitted to the session's registered photos
+  // (core/session_rig.hpp); off: each photo's own registration stands.
+  bool session = true;
 };
 
 // What the texture outputs hold, for the report and the summary.
