@@ -429,6 +429,7 @@ class DaemonImpl final : public Daemon {
     po.preview_blend =
         parse_blend_mode(cfg_.processing.preview_blend).value_or(BlendMode::kWeighted);
     po.margin_deg = cfg_.processing.margin_deg;
+    po.session_rig = cfg_.processing.session_rig;
     po.workers = cfg_.control.threads > 0
                      ? cfg_.control.threads
                      : std::max(1, int(std::thread::hardware_concurrency()) - 1);

@@ -222,17 +222,45 @@ void Processor::register_photo_now(int index, int attempt) {
   auto photo = read_photo(p.path);
   std::optional<RegistrationReport> rep;
   std::string problem;
+  int version = 0;  // of the rig that placed it; 0: registered alone
   if (!photo) {
     problem = photo.error().message;
   } else {
     RegisterInputs in;
     in.rig = rig_;
     in.pan_deg = p.pan_deg;
-    auto r = register_and_write(lines_so_far, *photo, in, dir_ + "/registration/" + name);
-    if (r)
-      rep = std::move(*r);
-    else
-      problem = r.error().message;
+    // With a rig, the photo is placed by it (a check of its edges, a
+    // fraction of a registration's time); alone only if it disagrees.
+    std::optional<SessionRig> rig_now;
+    if (o_.session_rig) {
+      std::lock_guard lock(rig_m_);
+      rig_now = session_rig_;
+      version = rig_version_;
+    }
+    std::string rig_said;
+    if (rig_now) {
+      RegistrationReport r = place_by_session_alone(lines_so_far, *photo, in, *rig_now);
+      if (r.success)
+        rep = std::move(r);
+      else
+        rig_said = r.reason;
+    }
+    if (!rep) {
+      version = 0;
+      auto r = register_with_rig(lines_so_far, *photo, in);
+      if (r) {
+        rep = std::move(*r);
+        if (!rig_said.empty() && !rep->success) rep->reason += "; " + rig_said;
+        learn_from(index, lines_so_far, *rep);
+      } else {
+        problem = r.error().message;
+      }
+    }
+    if (rep)
+      if (auto w =
+              write_registration(lines_so_far, *photo, in, *rep, dir_ + "/registration/" + name);
+          !w)
+        problem = w.error().message;
   }
   const double register_s = since(t0);
   const bool ok = rep && rep->success && rep->exported;
@@ -287,10 +315,92 @@ void Processor::register_photo_now(int index, int attempt) {
   if (ok && problem.empty()) {
     q.state = PhotoState::kRegistered;
     q.camera = rep->exported->camera;
+    q.by_rig = rep->session.used;
     q.preview_latency_s = since(covered);
+    std::lock_guard rig_lock(rig_m_);
+    placed_with_[index] = rep->session.used ? version : 0;
   } else {
     q.state = PhotoState::kFailed;
     q.note = !problem.empty() ? problem : rep ? rep->reason : "registration failed";
+  }
+}
+
+void Processor::learn_from(int index, const Scan& scan, const RegistrationReport& rep) {
+  if (!o_.session_rig) return;
+  double pan = NAN;
+  {
+    std::lock_guard plock(m_);  // before rig_m_: the order the others take them in
+    pan = photos_[size_t(index)].pan_deg;
+  }
+  std::lock_guard lock(rig_m_);
+  RegistrationReport kept = rep;
+  kept.matches.clear();  // the pictures are written; the final pass needs the figures
+  kept.inlier_mask.clear();
+  own_reports_[index] = std::move(kept);
+  const bool had = own_shots_.erase(index) > 0;  // a retake replaces its photo
+  if (rep.camera) {                              // trusted when it passed the gate
+    if (std::isfinite(pan))
+      own_shots_[index] =
+          HeadShot{pan, *rep.camera, points_in_view(scan, *rep.camera), rep.success};
+  } else if (!had) {
+    return;  // nothing changed
+  }
+  std::vector<HeadShot> shots;
+  for (const auto& [i, s] : own_shots_) shots.push_back(s);
+  auto fitted = fit_session_rig(shots);
+  if (fitted || session_rig_) {
+    session_rig_ = std::move(fitted);
+    ++rig_version_;
+  }
+}
+
+void Processor::place_by_final_rig(const Scan& scan) {
+  std::optional<SessionRig> rig;
+  int version = 0;
+  std::map<int, int> placed;
+  std::map<int, RegistrationReport> own;
+  {
+    std::lock_guard lock(rig_m_);
+    if (!session_rig_) return;
+    rig = session_rig_;
+    version = rig_version_;
+    placed = placed_with_;
+    own = own_reports_;
+  }
+  std::vector<PhotoProgress> photos;
+  {
+    std::lock_guard lock(m_);
+    photos = photos_;
+  }
+  RegisterInputs in;
+  in.rig = rig_;
+  for (const PhotoProgress& p : photos) {
+    const bool settled = p.state == PhotoState::kRegistered || p.state == PhotoState::kFailed;
+    if (!settled || p.path.empty() || !std::isfinite(p.pan_deg)) continue;
+    if (p.by_rig && placed[p.index] == version) continue;  // this rig placed it already
+    auto photo = read_photo(p.path);
+    if (!photo) continue;
+    in.pan_deg = p.pan_deg;
+    RegistrationReport rep;
+    if (const auto it = own.find(p.index); it != own.end()) {
+      rep = it->second;
+      place_by_session(scan, *photo, in, *rig, rep);
+    } else {
+      rep = place_by_session_alone(scan, *photo, in, *rig);
+    }
+    if (!rep.session.used || !rep.exported) continue;  // what it had stands
+    if (!write_registration(scan, *photo, in, rep, dir_ + "/registration/" + photo_name(p.index)))
+      continue;
+    std::lock_guard lock(m_);
+    PhotoProgress& q = photos_[size_t(p.index)];
+    if (q.attempt != p.attempt) continue;
+    q.state = PhotoState::kRegistered;
+    q.note.clear();
+    q.camera = rep.exported->camera;
+    q.by_rig = true;
+    q.median_edge_px = rep.median_edge_after_px;
+    std::lock_guard rig_lock(rig_m_);
+    placed_with_[p.index] = version;
   }
 }
 
@@ -304,6 +414,11 @@ void Processor::write_final_now() {
     photos = photos_;
   }
   const Scan scan = snapshot(false);
+  place_by_final_rig(scan);
+  {
+    std::lock_guard lock(m_);
+    photos = photos_;
+  }
   TextureOptions topt;
   topt.blend = o_.final_blend;
   topt.threads = o_.texture_threads;
@@ -373,6 +488,8 @@ nlohmann::json Processor::status() const {
         j["preview_s"] = p.preview_s;
       }
       j["registration"] = dir_ + "/registration/" + photo_name(p.index);
+      if (p.state == PhotoState::kRegistered)
+        j["placed_by"] = p.by_rig ? "session rig" : "registration";
     }
     photos.push_back(j);
   }

@@ -22,6 +22,8 @@
 
 #include "config/rig_config.hpp"
 #include "core/camera.hpp"
+#include "core/registration.hpp"
+#include "core/session_rig.hpp"
 #include "core/texture.hpp"
 #include "drivers/scanner.hpp"
 
@@ -43,7 +45,8 @@ struct PhotoProgress {
   double preview_s = 0;           // re-projecting it and re-blending the preview
   double preview_latency_s = -1;  // from the scan covering the photo to the preview holding it
   std::optional<OpenCvCamera> camera;
-  int attempt = 0;  // photos taken for this index (a retake replaces the photo)
+  bool by_rig = false;  // the camera is the session's rig's (core/session_rig.hpp)
+  int attempt = 0;      // photos taken for this index (a retake replaces the photo)
 };
 
 struct ProcessorOptions {
@@ -54,6 +57,9 @@ struct ProcessorOptions {
   BlendMode preview_blend = BlendMode::kWeighted;
   BlendMode final_blend = BlendMode::kMultiband;
   int texture_threads = 0;
+  // Once three photos registered alone agree, the rest are placed by the
+  // rig fitted to them; at the end every photo is, by the final rig.
+  bool session_rig = true;
 };
 
 struct FinalOutputs {
@@ -94,6 +100,10 @@ class Processor {
   void register_job(int index, int attempt);  // these two catch what the others throw
   void final_job();
   void register_photo_now(int index, int attempt);
+  // A photo's registration alone, for the session's rig: refits it.
+  void learn_from(int index, const Scan& scan, const RegistrationReport& rep);
+  // Before the final texture: the photos the final rig has not placed yet.
+  void place_by_final_rig(const Scan& scan);
   void write_final_now();
   Scan snapshot(bool cropped) const;
   void worker();
@@ -115,6 +125,16 @@ class Processor {
 
   mutable std::mutex lines_m_;
   std::map<uint32_t, ScanLine> lines_;
+
+  // The session's rig: fitted to the photos registered alone that passed
+  // (own_shots_), refitted as more do (rig_version_ counts the fits);
+  // placed_with_ holds the version that placed a photo (0: alone).
+  std::mutex rig_m_;
+  std::map<int, HeadShot> own_shots_;
+  std::map<int, RegistrationReport> own_reports_;
+  std::optional<SessionRig> session_rig_;
+  int rig_version_ = 0;
+  std::map<int, int> placed_with_;
 
   std::mutex blend_m_;  // one blend at a time; the layers blended so far
   std::vector<PhotoLayer> layers_;

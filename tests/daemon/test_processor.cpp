@@ -7,6 +7,8 @@
 
 #include <chrono>
 #include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <thread>
 
@@ -31,8 +33,10 @@ ScanLine line_of(const Scan& s, int c) {
   return l;
 }
 
-void wait_idle(const Processor& p) {
-  for (int k = 0; k < 1200 && p.busy(); ++k) std::this_thread::sleep_for(50ms);
+// A bound, not a measure: it returns when the work is done.
+void wait_idle(const Processor& p, std::chrono::seconds bound = 60s) {
+  const auto end = std::chrono::steady_clock::now() + bound;
+  while (p.busy() && std::chrono::steady_clock::now() < end) std::this_thread::sleep_for(50ms);
   ASSERT_FALSE(p.busy());
 }
 
@@ -100,6 +104,87 @@ TEST(Processor, APhotoIsRegisteredOnceTheLinesCoverItsViewAndTheMargin) {
   const auto status = proc.status();
   EXPECT_EQ(status["photos"][1]["state"], "missed");
   EXPECT_EQ(status["photos"][1]["note"], "camera: no frame");
+  fs::remove_all(dir);
+}
+
+// Median distance between a camera's projections and the truth's over the
+// scan points the truth sees.
+double error_px(const Scan& scan, const OpenCvCamera& truth, const OpenCvCamera& est) {
+  std::vector<double> e;
+  const double rmax = truth.max_ideal_radius();
+  for (int r = 0; r < scan.rows; r += 4)
+    for (int c = 0; c < scan.cols; c += 4) {
+      if (!scan.valid(r, c)) continue;
+      const cv::Vec3f v = scan.xyz_m(r, c);
+      const Eigen::Vector3d X(v[0], v[1], v[2]);
+      const auto pt = truth.project_in_view(X, rmax);
+      if (!pt || pt->x() < 0 || pt->y() < 0 || pt->x() >= truth.width || pt->y() >= truth.height)
+        continue;
+      const auto pe = est.project(X);
+      e.push_back(pe ? (*pe - *pt).norm() : 1e6);
+    }
+  if (e.empty()) return 1e9;
+  std::nth_element(e.begin(), e.begin() + e.size() / 2, e.end());
+  return e[e.size() / 2];
+}
+
+// Station 1000 at the paper's resolution: its first photos register alone
+// (bench/, pan mode), the rig is fitted to them, and the photos after are
+// placed by it; at the end every photo is placed by the final rig.
+TEST(Processor, OnceThreePhotosAgreeTheRestArePlacedByTheSessionsRig) {
+  sim::StationOptions so;
+  so.seed = 1000;
+  so.photos = 12;
+  so.only_photos = {0, 1, 2, 3, 4};
+  const sim::Station st = sim::simulate_station(so);
+  const fs::path dir = fs::temp_directory_path() / ("processor-rig-" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir / "photos");
+  ProcessorOptions po;
+  po.workers = 1;  // in order: photo 3 comes after the rig
+  Processor proc(st.nominal, dir.string(), po);
+  proc.plan(st.nominal.plan.pan_deg);
+  for (int k = 0; k < 12; ++k) {
+    if (k > 4) {
+      proc.photo_missed(k, "not in this test");
+      continue;
+    }
+    const std::string photo = (dir / "photos" / (std::to_string(k) + ".png")).string();
+    ASSERT_TRUE(cv::imwrite(photo, st.shots[k].image));
+    proc.photo_taken(k, st.shots[k].pan_deg, photo);
+  }
+  for (int c = 0; c < st.scan.cols; ++c) proc.add_line(line_of(st.scan, c));
+  proc.scan_complete();
+  wait_idle(proc, 600s);  // five registrations; under ASan each takes many seconds
+  auto photos = proc.photos();
+  int by_rig = 0;
+  for (int k = 0; k < 5; ++k) {
+    ASSERT_EQ(photos[k].state, PhotoState::kRegistered) << "photo " << k << ": " << photos[k].note;
+    by_rig += photos[k].by_rig;
+  }
+  EXPECT_FALSE(photos[0].by_rig) << "the first photo has no rig to be placed by";
+  EXPECT_TRUE(photos[4].by_rig) << "three photos before it agree (station 1000)";
+  EXPECT_GE(by_rig, 1);
+
+  proc.write_final();
+  wait_idle(proc, 600s);
+  const auto out = proc.final_outputs();
+  ASSERT_TRUE(out && out->ok);
+  EXPECT_EQ(out->registered, 5);
+  photos = proc.photos();
+  const auto status = proc.status();
+  for (int k = 0; k < 5; ++k) {
+    EXPECT_TRUE(photos[k].by_rig) << "photo " << k;
+    EXPECT_EQ(status["photos"][k]["placed_by"], "session rig");
+    ASSERT_TRUE(photos[k].camera);
+    EXPECT_LT(error_px(st.scan, st.shots[k].truth, *photos[k].camera), 2.0) << "photo " << k;
+    // Its registration folder holds the camera it has now.
+    const std::string report = dir / "registration" / ("0" + std::to_string(k)) / "report.json";
+    ASSERT_TRUE(fs::exists(report));
+    std::ifstream f(report);
+    const auto j = nlohmann::json::parse(f);
+    EXPECT_TRUE(j["session"]["used"].get<bool>()) << report;
+  }
   fs::remove_all(dir);
 }
 
