@@ -14,7 +14,6 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
-#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <map>
@@ -421,7 +420,12 @@ int main(int argc, char** argv) {
         pans.push_back(st.shots[p].pan_deg);
         ptrs.push_back(pan_reps[p] ? &*pan_reps[p] : nullptr);
       }
-      const auto rig = fit_session_rig(st.scan, pans, ptrs);
+      auto rig = fit_session_rig(st.scan, pans, ptrs);
+      if (rig) {  // and refined on every photo's edges
+        std::vector<RigPhoto> rp;
+        for (int p = 0; p < photos; ++p) rp.push_back({st.shots[p].pan_deg, &st.shots[p].image});
+        rig = refine_rig_on_edges(st.scan, rp, *rig);
+      }
       const double fit_s =
           std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       std::fprintf(

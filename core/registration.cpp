@@ -1625,6 +1625,41 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
   return rep;
 }
 
+struct EdgeFitObjective::Impl {
+  cv::Mat photo;  // owned: the cache refers to it
+  mutable PhotoEdgeCache cache;
+  OrientedEdges oe;
+  double ppc = 1;
+  explicit Impl(const cv::Mat& p) : photo(p), cache(photo) {}
+};
+
+EdgeFitObjective::EdgeFitObjective(const Scan& scan, const cv::Mat& photo_bgr,
+                                   const TsaiCamera& cam)
+    : impl_(std::make_unique<Impl>(photo_bgr)) {
+  if (photo_bgr.empty() || scan.rows < 8 || scan.cols < 8) return;
+  Impl& m = *impl_;
+  const cv::Mat &refl8 = m.cache.feature(scan), &valid = m.cache.valid(scan);
+  m.oe = edges_in_view(scan, m.cache.reflectance(refl8), valid, m.photo, cam);
+  m.ppc = photo_pixels_per_cell(scan, cam);
+  if (!m.oe.X.empty()) m.cache.full(m.ppc);
+}
+EdgeFitObjective::~EdgeFitObjective() = default;
+EdgeFitObjective::EdgeFitObjective(EdgeFitObjective&&) noexcept = default;
+
+int EdgeFitObjective::edges() const { return static_cast<int>(impl_->oe.X.size()); }
+const std::vector<Eigen::Vector3d>& EdgeFitObjective::points() const { return impl_->oe.X; }
+double EdgeFitObjective::pixels_per_cell() const { return impl_->ppc; }
+
+void EdgeFitObjective::distances(const TsaiCamera& cam, double cap, double* out) const {
+  const Impl& m = *impl_;
+  if (m.oe.X.empty()) return;
+  const OrientedPhotoEdgeMap& edges = m.cache.full(m.ppc);
+  for (size_t i = 0; i < m.oe.X.size(); ++i) {
+    const auto p = cam.project(m.oe.X[i]);
+    out[i] = p ? edges.distance(*p, m.oe.bin[i], cap) : cap;
+  }
+}
+
 CameraCheck check_camera(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& cam) {
   CameraCheck out;
   if (photo_bgr.empty() || scan.rows < 8 || scan.cols < 8) return out;

@@ -6,6 +6,7 @@
 // the paper).
 #pragma once
 
+#include <memory>
 #include <opencv2/core.hpp>
 #include <optional>
 #include <string>
@@ -179,6 +180,7 @@ struct RegistrationReport {
   struct {
     bool used = false;
     int shots = 0;                // registered photos the rig was fitted to
+    int edge_photos = 0;          // photos whose edges it was refined on; 0: not refined
     double own_residual_px = -1;  // the photo's own camera against the rig's, median px
   } session;
   // The final camera's edge fit: the mean distance, in photo pixels and
@@ -298,6 +300,25 @@ struct CameraCheck {
   double median_edge_px = -1, mean_edge_px = -1, edge_contrast = -1, edge_fit_px = -1;
 };
 CameraCheck check_camera(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& camera);
+
+// A photo's edge fit (edge_fit) as a function of its camera, for fits over
+// several photos at once (the session's rig): the reflectance edges the
+// starting camera sees and the photo's oriented edge maps, built once.
+class EdgeFitObjective {
+ public:
+  EdgeFitObjective(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& camera);
+  ~EdgeFitObjective();
+  EdgeFitObjective(EdgeFitObjective&&) noexcept;
+  int edges() const;
+  const std::vector<Eigen::Vector3d>& points() const;  // the edges' points, laser frame
+  double pixels_per_cell() const;
+  // Each edge's oriented distance in photo pixels, capped: edges() values.
+  void distances(const TsaiCamera& camera, double cap, double* out) const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
 
 // Diagnostics like the paper's figures.
 cv::Mat draw_edge_overlay(const cv::Mat& reflectance8, const cv::Mat& other8, const cv::Mat& mask);

@@ -47,6 +47,35 @@ TsaiCamera carried(const HeadShot& j, double pan_deg) {
   return with_pose(j.camera, from_head * head_from_laser(pan_deg));
 }
 
+// The rig moved by x: a rotation vector before its rotation, a change of
+// its centre on the head, the log of the focal length's change, kappa1's
+// change (as the relative change of the radius at the half diagonal), the
+// principal point's (in 100 px) and the log of sx's change.
+SessionRig perturbed(const SessionRig& rig, const Eigen::VectorXd& x) {
+  const TsaiCamera& start = rig.lens;
+  const Eigen::Matrix3d R0 = rig.camera_from_head.linear();
+  const Eigen::Vector3d centre0 = -R0.transpose() * rig.camera_from_head.translation();
+  const double r2 =
+      0.25 * (double(start.width) * start.width + double(start.height) * start.height);
+  SessionRig out = rig;
+  const Eigen::Vector3d w = x.head<3>();
+  const double a = w.norm();
+  const Eigen::Matrix3d R =
+      a > 0 ? Eigen::Matrix3d(Eigen::AngleAxisd(a, w / a).toRotationMatrix() * R0) : R0;
+  const Eigen::Vector3d centre = centre0 + x.segment<3>(3);
+  out.camera_from_head.linear() = R;
+  out.camera_from_head.translation() = -R * centre;
+  out.lens = start;
+  out.lens.f = start.f * std::exp(x(6));
+  out.lens.kappa1 = start.kappa1 + x(7) / r2;
+  out.lens.cx = start.cx + 100 * x(8);
+  out.lens.cy = start.cy + 100 * x(9);
+  out.lens.sx = start.sx * std::exp(x(10));
+  out.lens.R = Eigen::Matrix3d::Identity();
+  out.lens.T = Eigen::Vector3d::Zero();
+  return out;
+}
+
 }  // namespace
 
 Eigen::Isometry3d head_from_laser(double pan_deg) { return camera_from_laser(pan_deg, {}); }
@@ -116,30 +145,10 @@ std::optional<SessionRig> fit_session_rig(std::span<const HeadShot> shots,
 
   // One mount and one lens for the members, started from the seed shot's.
   const TsaiCamera& start = shots[seed].camera;
-  const Eigen::Isometry3d A0 = pose_of(start) * head_from_laser(shots[seed].pan_deg).inverse();
-  const Eigen::Vector3d centre0 = -A0.linear().transpose() * A0.translation();  // on the head
-  const double r2 =
-      0.25 * (double(start.width) * start.width + double(start.height) * start.height);
-  auto rig_at = [&](const Eigen::VectorXd& x) {
-    SessionRig rig;
-    const Eigen::Vector3d w = x.head<3>();
-    const double a = w.norm();
-    const Eigen::Matrix3d R =
-        a > 0 ? Eigen::Matrix3d(Eigen::AngleAxisd(a, w / a).toRotationMatrix() * A0.linear())
-              : A0.linear();
-    const Eigen::Vector3d centre = centre0 + x.segment<3>(3);
-    rig.camera_from_head.linear() = R;
-    rig.camera_from_head.translation() = -R * centre;
-    rig.lens = start;
-    rig.lens.f = start.f * std::exp(x(6));
-    rig.lens.kappa1 = start.kappa1 + x(7) / r2;
-    rig.lens.cx = start.cx + 100 * x(8);
-    rig.lens.cy = start.cy + 100 * x(9);
-    rig.lens.sx = start.sx * std::exp(x(10));
-    rig.lens.R = Eigen::Matrix3d::Identity();
-    rig.lens.T = Eigen::Vector3d::Zero();
-    return rig;
-  };
+  SessionRig seed_rig;
+  seed_rig.camera_from_head = pose_of(start) * head_from_laser(shots[seed].pan_deg).inverse();
+  seed_rig.lens = start;
+  auto rig_at = [&](const Eigen::VectorXd& x) { return perturbed(seed_rig, x); };
   // The members' own projections, the targets.
   std::vector<std::vector<Eigen::Vector2d>> target(n);
   for (int i = 0; i < n; ++i)
@@ -220,6 +229,7 @@ void apply_session_rig(const Scan& scan, const cv::Mat& photo_bgr, double pan_de
   const TsaiCamera cam = predict_camera(rig, pan_deg);
   const CameraCheck ck = check_camera(scan, photo_bgr, cam);
   rep.session.shots = static_cast<int>(rig.members.size());
+  rep.session.edge_photos = rig.edge_photos;
   if (rep.camera)
     rep.session.own_residual_px = discrepancy(cam, *rep.camera, points_in_view(scan, *rep.camera));
   RegistrationReport::Candidate c;
@@ -229,7 +239,10 @@ void apply_session_rig(const Scan& scan, const cv::Mat& photo_bgr, double pan_de
   c.mean_edge_px = ck.mean_edge_px;
   c.edge_fit_px = ck.edge_fit_px;
   const std::string fitted =
-      "the session's rig (fitted to " + std::to_string(rep.session.shots) + " registered photos)";
+      "the session's rig (fitted to " + std::to_string(rep.session.shots) + " registered photos" +
+      (rig.edge_photos > 0 ? ", refined on " + std::to_string(rig.edge_photos) + " photos' edges"
+                           : std::string()) +
+      ")";
   std::string why;
   if (ck.median_edge_px < 0 || ck.edge_contrast < 0)
     why = "too few edges to check it";
@@ -263,6 +276,54 @@ void apply_session_rig(const Scan& scan, const cv::Mat& photo_bgr, double pan_de
   rep.reason = "placed by " + fitted + ": median edge distance " +
                std::to_string(ck.median_edge_px) + " px, edge contrast " +
                std::to_string(ck.edge_contrast) + "; " + own;
+}
+
+SessionRig refine_rig_on_edges(const Scan& scan, std::span<const RigPhoto> photos,
+                               const SessionRig& rig, double max_move_px) {
+  std::vector<EdgeFitObjective> obj;
+  std::vector<double> pans;
+  double ppc = 0;
+  for (const RigPhoto& p : photos) {
+    if (!p.photo || p.photo->empty()) continue;
+    EdgeFitObjective o(scan, *p.photo, predict_camera(rig, p.pan_deg));
+    if (o.edges() < 100) continue;
+    ppc += o.pixels_per_cell();
+    pans.push_back(p.pan_deg);
+    obj.push_back(std::move(o));
+  }
+  if (obj.size() < 2) return rig;
+  ppc /= obj.size();
+  int m = 0;
+  for (const auto& o : obj) m += o.edges();
+  Eigen::VectorXd x = Eigen::VectorXd::Zero(11);
+  for (const double cap : {1.5 * ppc, 0.8 * ppc}) {
+    // Each photo weighs the same: its distances over the root of its count.
+    auto res = [&](const Eigen::VectorXd& xx) {
+      const SessionRig r = perturbed(rig, xx);
+      Eigen::VectorXd e(m);
+      int k = 0;
+      for (size_t i = 0; i < obj.size(); ++i) {
+        obj[i].distances(predict_camera(r, pans[i]), cap, e.data() + k);
+        e.segment(k, obj[i].edges()) /= std::sqrt(double(obj[i].edges()));
+        k += obj[i].edges();
+      }
+      return e;
+    };
+    LmOptions lo;
+    lo.max_iterations = 30;
+    lo.relative_tolerance = 1e-6;
+    levenberg_marquardt(res, x, lo);
+  }
+  SessionRig out = perturbed(rig, x);
+  // How far the edges moved: a refinement that drags them far (photos of
+  // something else, edges that fit elsewhere) is not trusted.
+  std::vector<double> moved;
+  for (size_t i = 0; i < obj.size(); ++i)
+    moved.push_back(
+        discrepancy(predict_camera(rig, pans[i]), predict_camera(out, pans[i]), obj[i].points()));
+  if (median_of(moved) > max_move_px) return rig;
+  out.edge_photos = static_cast<int>(obj.size());
+  return out;
 }
 
 TsaiCamera predict_camera(const SessionRig& rig, double pan_deg) {

@@ -59,6 +59,7 @@ struct SessionRig {
   TsaiCamera lens;           // the intrinsics (width, height, f, kappa1, cx, cy, sx); pose unused
   std::vector<int> members;  // the shots that agree, by index into the fit's input
   std::vector<double> residual_px;  // per input shot: median distance of the fit from it
+  int edge_photos = 0;              // photos it was refined on (refine_rig_on_edges); 0: not
 };
 
 // The largest set of shots that agree (options), then one camera-from-head
@@ -67,6 +68,21 @@ struct SessionRig {
 // and the member's own. nullopt with fewer than min_shots agreeing shots.
 std::optional<SessionRig> fit_session_rig(std::span<const HeadShot> shots,
                                           const SessionRigOptions& options = {});
+
+// Beyond the fit to the photos' own cameras: the rig refined on all its
+// photos' edges at once (the sum over photos of each one's mean squared
+// oriented edge distance, capped at 1.5 then 0.8 cells, each photo weighing
+// the same), started from `rig`; the photos that failed alone count as much
+// as the others. Photos whose camera sees under 100 reflectance edges are
+// left out; with fewer than two photos, or when the refinement moves the
+// edges' projections by more than `max_move_px` (median), the rig is
+// returned as it came.
+struct RigPhoto {
+  double pan_deg = 0;
+  const cv::Mat* photo = nullptr;  // BGR
+};
+SessionRig refine_rig_on_edges(const Scan& scan, std::span<const RigPhoto> photos,
+                               const SessionRig& rig, double max_move_px = 5);
 
 // The camera the rig has at a pan angle.
 TsaiCamera predict_camera(const SessionRig& rig, double pan_deg);

@@ -356,21 +356,44 @@ void Processor::learn_from(int index, const Scan& scan, const RegistrationReport
 
 void Processor::place_by_final_rig(const Scan& scan) {
   std::optional<SessionRig> rig;
-  int version = 0;
-  std::map<int, int> placed;
   std::map<int, RegistrationReport> own;
   {
     std::lock_guard lock(rig_m_);
     if (!session_rig_) return;
     rig = session_rig_;
-    version = rig_version_;
-    placed = placed_with_;
     own = own_reports_;
   }
   std::vector<PhotoProgress> photos;
   {
     std::lock_guard lock(m_);
     photos = photos_;
+  }
+  // The rig refined on every photo's edges at once, on the whole scan
+  // (core/session_rig.hpp): each photo is then placed by it.
+  {
+    std::vector<cv::Mat> images(photos.size());
+    std::vector<RigPhoto> rig_photos;
+    for (size_t k = 0; k < photos.size(); ++k) {
+      const PhotoProgress& p = photos[k];
+      const bool settled = p.state == PhotoState::kRegistered || p.state == PhotoState::kFailed;
+      if (!settled || p.path.empty() || !std::isfinite(p.pan_deg)) continue;
+      if (auto photo = read_photo(p.path)) {
+        images[k] = photo->bgr;
+        rig_photos.push_back({p.pan_deg, &images[k]});
+      }
+    }
+    rig = refine_rig_on_edges(scan, rig_photos, *rig);
+  }
+  int version = 0;
+  std::map<int, int> placed;
+  {
+    std::lock_guard lock(rig_m_);
+    if (rig->edge_photos > 0) {
+      session_rig_ = rig;
+      ++rig_version_;
+    }
+    version = rig_version_;
+    placed = placed_with_;
   }
   RegisterInputs in;
   in.rig = rig_;

@@ -281,6 +281,7 @@ Result<void> write_registration(const Scan& scan, const Photo& photo_in, const R
   if (rep.session.shots > 0)
     j["session"] = {{"used", rep.session.used},
                     {"shots", rep.session.shots},
+                    {"edge_photos", rep.session.edge_photos},
                     {"own_residual_px", rep.session.own_residual_px}};
   nlohmann::json cands = nlohmann::json::array();
   for (const auto& c : rep.candidates) cands.push_back(candidate_json(c));

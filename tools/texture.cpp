@@ -277,6 +277,18 @@ int run_process(const ProcessArgs& a, std::ostream& out, std::ostream& err) {
     std::vector<const RegistrationReport*> ptrs;
     for (const auto& r : reps) ptrs.push_back(r ? &*r : nullptr);
     session = fit_session_rig(scan, pans, ptrs);
+    if (session) {  // then refined on every photo's edges at once
+      std::vector<cv::Mat> images(n);
+      std::vector<RigPhoto> rig_photos;
+      for (int i = 0; i < n; ++i) {
+        if (!pans[i]) continue;
+        if (auto photo = read_photo(photos[i])) {
+          images[i] = photo->bgr;
+          rig_photos.push_back({*pans[i], &images[i]});
+        }
+      }
+      session = refine_rig_on_edges(scan, rig_photos, *session);
+    }
   }
   int own_passed = 0, placed = 0, rescued = 0;
   for (const auto& r : reps) own_passed += r && r->success;
@@ -311,9 +323,12 @@ int run_process(const ProcessArgs& a, std::ostream& out, std::ostream& err) {
     out << "session rig: none (" << own_passed
         << " photo(s) registered alone; 3 that agree are needed)\n";
   else
-    out << "session rig: fitted to " << session->members.size() << " of " << own_passed
-        << " photo(s) registered alone; " << placed << " photo(s) placed by it (" << rescued
-        << " that failed alone)\n";
+    out << "session rig: fitted to " << session->members.size() << " photo(s) (" << own_passed
+        << " registered alone)"
+        << (session->edge_photos > 0
+                ? ", refined on " + std::to_string(session->edge_photos) + " photos' edges"
+                : std::string(", not refined on the edges"))
+        << "; " << placed << " photo(s) placed by it (" << rescued << " that failed alone)\n";
 
   // Texture from the photos that passed the gate, one photo in memory at a time.
   out << "texturing (" << blend_mode_name(opt.blend) << " blending)\n";

@@ -202,5 +202,44 @@ TEST(SessionRig, PlacesPhotosByThePanAngleAndRefusesOnesThatDisagree) {
   EXPECT_FALSE(blank.success);
 }
 
+// A rig a few pixels off — what a fit to three or four photos' own cameras
+// can be — refined on the photos' edges at once (station 1000, a laboratory).
+TEST(SessionRig, RefinedOnThePhotosEdgesTheRigLandsCloserToTheTruth) {
+  sim::StationOptions o;
+  o.seed = 1000;
+  o.photos = 12;
+  o.only_photos = {1, 2, 5, 8};
+  const sim::Station st = sim::simulate_station(o);
+  const TsaiCamera truth1 = from_opencv(st.shots[1].truth).camera;
+  SessionRig off;
+  off.lens = truth1;
+  off.camera_from_head = Eigen::Isometry3d::Identity();
+  off.camera_from_head.linear() = truth1.R;
+  off.camera_from_head.translation() = truth1.T;
+  off.camera_from_head = off.camera_from_head * head_from_laser(st.shots[1].pan_deg).inverse();
+  // 3-4 px: the rig turned by 0.05 degrees, its principal point 3 px aside.
+  off.camera_from_head.linear() =
+      Eigen::AngleAxisd(0.05 * kDeg, Eigen::Vector3d(1, 1, 0).normalized()).toRotationMatrix() *
+      off.camera_from_head.linear();
+  off.lens.cx += 3;
+  std::vector<RigPhoto> photos;
+  for (int k : o.only_photos) photos.push_back({st.shots[k].pan_deg, &st.shots[k].image});
+  const SessionRig refined = refine_rig_on_edges(st.scan, photos, off);
+  EXPECT_EQ(refined.edge_photos, 4);
+  for (int k : o.only_photos) {
+    const TsaiCamera truth = from_opencv(st.shots[k].truth).camera;
+    const auto pts = points_in_view(st.scan, truth);
+    const double before = median_distance(predict_camera(off, st.shots[k].pan_deg), truth, pts);
+    const double after = median_distance(predict_camera(refined, st.shots[k].pan_deg), truth, pts);
+    EXPECT_GT(before, 2.0) << "photo " << k;
+    EXPECT_LT(after, 1.0) << "photo " << k;
+  }
+  // One photo is not enough to refine a rig: it comes back as it was.
+  const SessionRig alone =
+      refine_rig_on_edges(st.scan, std::span<const RigPhoto>(photos.data(), 1), off);
+  EXPECT_EQ(alone.edge_photos, 0);
+  EXPECT_EQ(alone.lens.cx, off.lens.cx);
+}
+
 }  // namespace
 }  // namespace scanrig
