@@ -109,4 +109,12 @@ RigTruth draw_rig_truth(const RigConfig& nominal, std::mt19937& gen);
 Station simulate_station(const StationOptions& options);
 Result<void> write_station(const Station& station, const std::string& dir);
 
+// How far an estimated camera is from the true one: the median distance, in
+// photo pixels, between their projections of the scan points the true
+// camera sees inside its photo (every `step`th cell each way); 1e9 when it
+// sees none. The tests' measure; the registration bench has its own with
+// the 95th percentile.
+double median_error_px(const Scan& scan, const OpenCvCamera& truth, const OpenCvCamera& estimate,
+                       int step = 4);
+
 }  // namespace scanrig::sim

@@ -107,27 +107,6 @@ TEST(Processor, APhotoIsRegisteredOnceTheLinesCoverItsViewAndTheMargin) {
   fs::remove_all(dir);
 }
 
-// Median distance between a camera's projections and the truth's over the
-// scan points the truth sees.
-double error_px(const Scan& scan, const OpenCvCamera& truth, const OpenCvCamera& est) {
-  std::vector<double> e;
-  const double rmax = truth.max_ideal_radius();
-  for (int r = 0; r < scan.rows; r += 4)
-    for (int c = 0; c < scan.cols; c += 4) {
-      if (!scan.valid(r, c)) continue;
-      const cv::Vec3f v = scan.xyz_m(r, c);
-      const Eigen::Vector3d X(v[0], v[1], v[2]);
-      const auto pt = truth.project_in_view(X, rmax);
-      if (!pt || pt->x() < 0 || pt->y() < 0 || pt->x() >= truth.width || pt->y() >= truth.height)
-        continue;
-      const auto pe = est.project(X);
-      e.push_back(pe ? (*pe - *pt).norm() : 1e6);
-    }
-  if (e.empty()) return 1e9;
-  std::nth_element(e.begin(), e.begin() + e.size() / 2, e.end());
-  return e[e.size() / 2];
-}
-
 // Station 1000 at the paper's resolution: its first photos register alone
 // (bench/, pan mode), the rig is fitted to them, and the photos after are
 // placed by it; at the end every photo is placed by the final rig.
@@ -177,7 +156,8 @@ TEST(Processor, OnceThreePhotosAgreeTheRestArePlacedByTheSessionsRig) {
     EXPECT_TRUE(photos[k].by_rig) << "photo " << k;
     EXPECT_EQ(status["photos"][k]["placed_by"], "session rig");
     ASSERT_TRUE(photos[k].camera);
-    EXPECT_LT(error_px(st.scan, st.shots[k].truth, *photos[k].camera), 2.0) << "photo " << k;
+    EXPECT_LT(sim::median_error_px(st.scan, st.shots[k].truth, *photos[k].camera), 2.0)
+        << "photo " << k;
     // Its registration folder holds the camera it has now.
     const std::string report = dir / "registration" / ("0" + std::to_string(k)) / "report.json";
     ASSERT_TRUE(fs::exists(report));

@@ -23,6 +23,7 @@
 #include "core/ptx.hpp"
 #include "daemon/control.hpp"
 #include "simulators/rig.hpp"
+#include "simulators/station.hpp"
 
 namespace scanrig {
 namespace {
@@ -220,26 +221,6 @@ class Rig : public ::testing::Test {
   Child rig_, daemon_;
 };
 
-// Median distance, in photo pixels, between the scan points a camera sees
-// projected by it and by the true camera.
-double reprojection_error_px(const Scan& scan, const OpenCvCamera& truth, const OpenCvCamera& est) {
-  std::vector<double> e;
-  for (int r = 0; r < scan.rows; ++r)
-    for (int c = 0; c < scan.cols; ++c) {
-      if (!scan.valid(r, c)) continue;
-      const cv::Vec3f p = scan.xyz_m(r, c);
-      const Eigen::Vector3d X(p[0], p[1], p[2]);
-      const auto a = truth.project(X);
-      if (!a || a->x() < 0 || a->y() < 0 || a->x() >= truth.width || a->y() >= truth.height)
-        continue;
-      const auto b = est.project(X);
-      e.push_back(b ? (*a - *b).norm() : 1e6);
-    }
-  if (e.empty()) return 1e9;
-  std::nth_element(e.begin(), e.begin() + long(e.size() / 2), e.end());
-  return e[e.size() / 2];
-}
-
 TEST_F(Rig, WholeScanTakesEveryPhotoAtItsAngleRegistersAndWritesTheModel) {
   paper_ = true;
   write_config("");
@@ -292,7 +273,7 @@ TEST_F(Rig, WholeScanTakesEveryPhotoAtItsAngleRegistersAndWritesTheModel) {
     std::snprintf(tname, sizeof tname, "/truth/frame-%06u.json", seq);
     auto truth = read_truth_json(dir_ + tname);
     ASSERT_TRUE(truth) << truth.error().message;
-    const double err = reprojection_error_px(*scan, *truth, cam->camera);
+    const double err = sim::median_error_px(*scan, *truth, cam->camera, 1);
     std::printf("photo %d: registered, %.2f px from the true camera (edge %.2f px)\n", i, err,
                 p["median_edge_px"].get<double>());
     // Issue 3's target is 2 px; a camera that passed the gate is at least
