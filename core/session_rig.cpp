@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <numbers>
 
 #include "core/least_squares.hpp"
 
@@ -79,10 +78,6 @@ SessionRig perturbed(const SessionRig& rig, const Eigen::VectorXd& x) {
 }  // namespace
 
 Eigen::Isometry3d head_from_laser(double pan_deg) { return camera_from_laser(pan_deg, {}); }
-
-double rotation_angle_deg(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
-  return Eigen::AngleAxisd(a * b.transpose()).angle() * 180 / std::numbers::pi;
-}
 
 std::vector<Eigen::Vector3d> points_in_view(const Scan& scan, const TsaiCamera& camera,
                                             int max_points) {

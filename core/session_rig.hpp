@@ -107,7 +107,4 @@ void apply_session_rig(const Scan& scan, const cv::Mat& photo_bgr, double pan_de
                        const SessionRig& rig, RegistrationReport& report,
                        const RegistrationOptions& gate = {});
 
-// The angle between two rotations, degrees.
-double rotation_angle_deg(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b);
-
 }  // namespace scanrig

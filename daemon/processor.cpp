@@ -332,22 +332,28 @@ void Processor::learn_from(int index, const Scan& scan, const RegistrationReport
     std::lock_guard plock(m_);  // before rig_m_: the order the others take them in
     pan = photos_[size_t(index)].pan_deg;
   }
-  std::lock_guard lock(rig_m_);
+  // The work outside the locks: m_ is taken by the acquisition thread for
+  // every line, and the end of a registration holds it while taking rig_m_.
+  std::optional<HeadShot> shot;
+  if (rep.camera && std::isfinite(pan))  // trusted when it passed the gate
+    shot = HeadShot{pan, *rep.camera, points_in_view(scan, *rep.camera), rep.success};
   RegistrationReport kept = rep;
   kept.matches.clear();  // the pictures are written; the final pass needs the figures
   kept.inlier_mask.clear();
-  own_reports_[index] = std::move(kept);
-  const bool had = own_shots_.erase(index) > 0;  // a retake replaces its photo
-  if (rep.camera) {                              // trusted when it passed the gate
-    if (std::isfinite(pan))
-      own_shots_[index] =
-          HeadShot{pan, *rep.camera, points_in_view(scan, *rep.camera), rep.success};
-  } else if (!had) {
-    return;  // nothing changed
-  }
   std::vector<HeadShot> shots;
-  for (const auto& [i, s] : own_shots_) shots.push_back(s);
+  int generation = 0;
+  {
+    std::lock_guard lock(rig_m_);
+    own_reports_[index] = std::move(kept);
+    const bool had = own_shots_.erase(index) > 0;  // a retake replaces its photo
+    if (!shot && !had) return;                     // nothing changed
+    if (shot) own_shots_[index] = *shot;
+    for (const auto& [i, s] : own_shots_) shots.push_back(s);
+    generation = ++shots_generation_;
+  }
   auto fitted = fit_session_rig(shots);
+  std::lock_guard lock(rig_m_);
+  if (generation != shots_generation_) return;  // a later photo's fit has more to go on
   if (fitted || session_rig_) {
     session_rig_ = std::move(fitted);
     ++rig_version_;

@@ -134,6 +134,7 @@ class Processor {
   std::map<int, RegistrationReport> own_reports_;
   std::optional<SessionRig> session_rig_;
   int rig_version_ = 0;
+  int shots_generation_ = 0;  // own_shots_ changes; a fit of an older set is dropped
   std::map<int, int> placed_with_;
 
   std::mutex blend_m_;  // one blend at a time; the layers blended so far
