@@ -154,7 +154,7 @@ TEST(SessionRig, PlacesPhotosByThePanAngleAndRefusesOnesThatDisagree) {
   o.seed = 1008;  // farmhouse; photo 2 is horizon, grass and a road (bench/ fails it alone)
   o.photos = 12;
   o.scene = sim::SceneKind::kFarmhouse;
-  o.only_photos = {2, 5, 6, 9, 10, 11};
+  o.only_photos = {2, 5};  // the images used; the "registered" photos need none
   const sim::Station st = sim::simulate_station(o);
   std::mt19937 g(7);
   std::vector<RegistrationReport> reps(12);
