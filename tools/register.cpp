@@ -114,10 +114,7 @@ Result<RegistrationReport> register_prepared(const Scan& scan, const PreparedPho
     const double roll = rig ? rig->mount.roll_deg * CV_PI / 180 : 0;
     place = Placement{PlanarTransform::from_rect(*in.rect, photo->bgr.size(), -roll), "rect"};
   }
-  // The head angle: given, or recorded beside the photo (photos/NN.json)
-  // when the rig is described.
-  std::optional<double> pan = in.pan_deg;
-  if (!pan && !in.rect && rig && photo->pan_deg) pan = photo->pan_deg;
+  const std::optional<double> pan = pan_of(*photo, in);
   if (!place && pan) {
     if (!rig)
       return fail(ErrorCode::kInvalidInput,
@@ -161,15 +158,14 @@ Result<RegistrationReport> register_with_rig(const Scan& scan, const Photo& phot
   return rep;
 }
 
-std::optional<double> session_pan(const Photo& photo, const RegisterInputs& in) {
-  if (in.rect) return std::nullopt;
+std::optional<double> pan_of(const Photo& photo, const RegisterInputs& in) {
   if (in.pan_deg) return in.pan_deg;
-  return in.rig ? photo.pan_deg : std::nullopt;
+  return !in.rect && in.rig ? photo.pan_deg : std::nullopt;
 }
 
 void place_by_session(const Scan& scan, const Photo& photo, const RegisterInputs& in,
                       const SessionRig& rig, RegistrationReport& rep) {
-  const std::optional<double> pan = session_pan(photo, in);
+  const std::optional<double> pan = pan_of(photo, in);
   if (!pan) return;
   const PreparedPhoto prepared = prepare(photo, in);
   const bool before = rep.session.used;
@@ -181,7 +177,7 @@ RegistrationReport place_by_session_alone(const Scan& scan, const Photo& photo,
                                           const RegisterInputs& in, const SessionRig& rig) {
   RegistrationReport rep;
   rep.reason = "not registered alone";
-  const std::optional<double> pan = session_pan(photo, in);
+  const std::optional<double> pan = pan_of(photo, in);
   if (!pan || !in.rig) {
     rep.reason += "; no pan angle for the session's rig";
     return rep;

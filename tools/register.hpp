@@ -49,11 +49,13 @@ Result<RegistrationReport> register_and_write(const Scan& scan, const Photo& pho
 Result<void> write_registration(const Scan& scan, const Photo& photo, const RegisterInputs& in,
                                 const RegistrationReport& report, const std::string& out_dir);
 
+// The head's angle for a photo: given, or recorded beside it (photos/NN.json)
+// when the rig is described and no rectangle is.
+std::optional<double> pan_of(const Photo& photo, const RegisterInputs& in);
+
 // A session's second pass (core/session_rig.hpp) over a photo that
 // register_with_rig registered with these inputs: placed by the rig at its
-// pan angle (given, or from its metadata) when it agrees with it. Nothing
-// happens without a pan angle.
-std::optional<double> session_pan(const Photo& photo, const RegisterInputs& in);
+// pan angle (pan_of) when it agrees with it. Nothing happens without one.
 void place_by_session(const Scan& scan, const Photo& photo, const RegisterInputs& in,
                       const SessionRig& rig, RegistrationReport& report);
 // The same for a photo not registered alone (the daemon, once it has a
