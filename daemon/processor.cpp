@@ -369,25 +369,29 @@ void Processor::place_by_final_rig(const Scan& scan) {
     rig = session_rig_;
     own = own_reports_;
   }
-  std::vector<PhotoProgress> photos;
+  // The settled photos with a pan angle, read once for both steps below.
+  struct Settled {
+    PhotoProgress progress;
+    Photo photo;
+  };
+  std::vector<Settled> settled;
   {
-    std::lock_guard lock(m_);
-    photos = photos_;
+    std::vector<PhotoProgress> photos;
+    {
+      std::lock_guard lock(m_);
+      photos = photos_;
+    }
+    for (const PhotoProgress& p : photos) {
+      const bool done = p.state == PhotoState::kRegistered || p.state == PhotoState::kFailed;
+      if (!done || p.path.empty() || !std::isfinite(p.pan_deg)) continue;
+      if (auto photo = read_photo(p.path)) settled.push_back({p, std::move(*photo)});
+    }
   }
   // The rig refined on every photo's edges at once, on the whole scan
   // (core/session_rig.hpp): each photo is then placed by it.
   {
-    std::vector<cv::Mat> images(photos.size());
     std::vector<RigPhoto> rig_photos;
-    for (size_t k = 0; k < photos.size(); ++k) {
-      const PhotoProgress& p = photos[k];
-      const bool settled = p.state == PhotoState::kRegistered || p.state == PhotoState::kFailed;
-      if (!settled || p.path.empty() || !std::isfinite(p.pan_deg)) continue;
-      if (auto photo = read_photo(p.path)) {
-        images[k] = photo->bgr;
-        rig_photos.push_back({p.pan_deg, &images[k]});
-      }
-    }
+    for (const Settled& s : settled) rig_photos.push_back({s.progress.pan_deg, &s.photo.bgr});
     rig = refine_rig_on_edges(scan, rig_photos, *rig);
   }
   int version = 0;
@@ -403,12 +407,10 @@ void Processor::place_by_final_rig(const Scan& scan) {
   }
   RegisterInputs in;
   in.rig = rig_;
-  for (const PhotoProgress& p : photos) {
-    const bool settled = p.state == PhotoState::kRegistered || p.state == PhotoState::kFailed;
-    if (!settled || p.path.empty() || !std::isfinite(p.pan_deg)) continue;
+  for (const Settled& s : settled) {
+    const PhotoProgress& p = s.progress;
     if (p.by_rig && placed[p.index] == version) continue;  // this rig placed it already
-    auto photo = read_photo(p.path);
-    if (!photo) continue;
+    const Photo* photo = &s.photo;
     in.pan_deg = p.pan_deg;
     RegistrationReport rep;
     if (const auto it = own.find(p.index); it != own.end()) {

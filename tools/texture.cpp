@@ -273,18 +273,18 @@ int run_process(const ProcessArgs& a, std::ostream& out, std::ostream& err) {
   // the photos that registered, then every photo with a pan angle placed by
   // it where it agrees with the photo; then each photo's outputs.
   std::optional<SessionRig> session;
+  std::vector<std::optional<Photo>> images(n);  // read for the refinement, kept for the pass
   if (a.session) {
     std::vector<const RegistrationReport*> ptrs;
     for (const auto& r : reps) ptrs.push_back(r ? &*r : nullptr);
     session = fit_session_rig(scan, pans, ptrs);
     if (session) {  // then refined on every photo's edges at once
-      std::vector<cv::Mat> images(n);
       std::vector<RigPhoto> rig_photos;
       for (int i = 0; i < n; ++i) {
         if (!pans[i]) continue;
         if (auto photo = read_photo(photos[i])) {
-          images[i] = photo->bgr;
-          rig_photos.push_back({*pans[i], &images[i]});
+          images[i] = std::move(*photo);
+          rig_photos.push_back({*pans[i], &images[i]->bgr});
         }
       }
       session = refine_rig_on_edges(scan, rig_photos, *session);
@@ -295,11 +295,15 @@ int run_process(const ProcessArgs& a, std::ostream& out, std::ostream& err) {
   std::vector<std::string> write_problems(n);
   parallel_for(n, workers, [&](int i) {
     if (!reps[i]) return;
-    auto photo = read_photo(photos[i]);
-    if (!photo) {
-      write_problems[i] = photo.error().message;
-      return;
+    if (!images[i]) {
+      auto read = read_photo(photos[i]);
+      if (!read) {
+        write_problems[i] = read.error().message;
+        return;
+      }
+      images[i] = std::move(*read);
     }
+    const Photo* photo = &*images[i];
     RegisterInputs in;
     in.rig = *rig;
     if (session) {
@@ -314,6 +318,7 @@ int run_process(const ProcessArgs& a, std::ostream& out, std::ostream& err) {
                                     (fs::path(a.out_dir) / "registration" / name).string());
         !w)
       write_problems[i] = w.error().message;
+    images[i].reset();  // the texture reads its photos one at a time
   });
   for (int i = 0; i < n; ++i)
     if (!write_problems[i].empty()) return bad(write_problems[i]);
