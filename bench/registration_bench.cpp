@@ -61,20 +61,7 @@ double pct(std::vector<double> v, double q) {
 // camera sees (every 3rd cell).
 template <class Camera>  // TsaiCamera or OpenCvCamera
 void score(const Scan& scan, const OpenCvCamera& truth, const Camera& est, Sample& s) {
-  std::vector<double> e;
-  const double rmax = truth.max_ideal_radius();
-  for (int r = 0; r < scan.rows; r += 3)
-    for (int c = 0; c < scan.cols; c += 3) {
-      if (!scan.valid(r, c)) continue;
-      const cv::Vec3f v = scan.xyz_m(r, c);
-      const Eigen::Vector3d X(v[0], v[1], v[2]);
-      // Only what the true camera really sees (no ghosts of the polynomial).
-      const auto pt = truth.project_in_view(X, rmax);
-      if (!pt || pt->x() < 0 || pt->y() < 0 || pt->x() >= truth.width || pt->y() >= truth.height)
-        continue;
-      const auto pe = est.project(X);
-      e.push_back(pe ? (*pe - *pt).norm() : 1e6);
-    }
+  const std::vector<double> e = sim::reprojection_errors(scan, truth, est, 3);
   s.median_px = pct(e, 0.5);
   s.p95_px = pct(e, 0.95);
   s.rot_deg = Eigen::AngleAxisd(est.R * truth.R.transpose()).angle() * 180 / M_PI;

@@ -292,20 +292,7 @@ Station simulate_station(const StationOptions& opt) {
 
 double median_error_px(const Scan& scan, const OpenCvCamera& truth, const OpenCvCamera& est,
                        int step) {
-  std::vector<double> e;
-  const double rmax = truth.max_ideal_radius();
-  step = std::max(1, step);
-  for (int r = 0; r < scan.rows; r += step)
-    for (int c = 0; c < scan.cols; c += step) {
-      if (!scan.valid(r, c)) continue;
-      const cv::Vec3f v = scan.xyz_m(r, c);
-      const Eigen::Vector3d X(v[0], v[1], v[2]);
-      const auto pt = truth.project_in_view(X, rmax);
-      if (!pt || pt->x() < 0 || pt->y() < 0 || pt->x() >= truth.width || pt->y() >= truth.height)
-        continue;
-      const auto pe = est.project(X);
-      e.push_back(pe ? (*pe - *pt).norm() : 1e6);
-    }
+  std::vector<double> e = reprojection_errors(scan, truth, est, step);
   if (e.empty()) return 1e9;
   std::nth_element(e.begin(), e.begin() + long(e.size() / 2), e.end());
   return e[e.size() / 2];

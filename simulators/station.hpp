@@ -3,6 +3,7 @@
 // camera on the head, with the ground truth of every photo and scan cell.
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <opencv2/core.hpp>
 #include <random>
@@ -109,11 +110,31 @@ RigTruth draw_rig_truth(const RigConfig& nominal, std::mt19937& gen);
 Station simulate_station(const StationOptions& options);
 Result<void> write_station(const Station& station, const std::string& dir);
 
-// How far an estimated camera is from the true one: the median distance, in
-// photo pixels, between their projections of the scan points the true
-// camera sees inside its photo (every `step`th cell each way); 1e9 when it
-// sees none. The tests' measure; the registration bench has its own with
-// the 95th percentile.
+// How far an estimated camera (TsaiCamera or OpenCvCamera) is from the true
+// one: the distance, in photo pixels, between their projections of each
+// scan point the true camera sees inside its photo (every `step`th cell each
+// way; only what the lens really sees, no ghosts of its polynomial), 1e6
+// where the estimate cannot project it.
+template <class Camera>
+std::vector<double> reprojection_errors(const Scan& scan, const OpenCvCamera& truth,
+                                        const Camera& estimate, int step) {
+  std::vector<double> e;
+  const double rmax = truth.max_ideal_radius();
+  step = std::max(1, step);
+  for (int r = 0; r < scan.rows; r += step)
+    for (int c = 0; c < scan.cols; c += step) {
+      if (!scan.valid(r, c)) continue;
+      const cv::Vec3f v = scan.xyz_m(r, c);
+      const Eigen::Vector3d X(v[0], v[1], v[2]);
+      const auto pt = truth.project_in_view(X, rmax);
+      if (!pt || pt->x() < 0 || pt->y() < 0 || pt->x() >= truth.width || pt->y() >= truth.height)
+        continue;
+      const auto pe = estimate.project(X);
+      e.push_back(pe ? (*pe - *pt).norm() : 1e6);
+    }
+  return e;
+}
+// Their median (the tests' measure); 1e9 when the true camera sees none.
 double median_error_px(const Scan& scan, const OpenCvCamera& truth, const OpenCvCamera& estimate,
                        int step = 4);
 
