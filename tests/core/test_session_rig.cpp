@@ -88,22 +88,30 @@ TsaiCamera registered(const TsaiCamera& truth, std::mt19937& g) {
   return c;
 }
 
+// `n` photos of the true rig from `first_pan` every `step` degrees, each
+// registered alone (registered()), each with the points it sees.
+std::vector<HeadShot> session_of(int n, double first_pan, double step, std::mt19937& g) {
+  std::vector<HeadShot> shots;
+  for (int k = 0; k < n; ++k) {
+    const double pan = first_pan + step * k;
+    const TsaiCamera truth = at_pan(true_lens(), true_mount(), pan);
+    shots.push_back({pan, registered(truth, g), seen_points(truth, g)});
+  }
+  return shots;
+}
+
+// A wrong registration: the camera turned by `deg` about `axis`.
+void turn(HeadShot& s, double deg, const Eigen::Vector3d& axis) {
+  s.camera.R = Eigen::AngleAxisd(deg * kDeg, axis).toRotationMatrix() * s.camera.R;
+}
+
 TEST(SessionRig, FitsOneMountAndLensToPhotosThatEachTradeRotationForPrincipalPoint) {
   std::mt19937 g(5);
   const TsaiCamera lens = true_lens();
   const CameraMount mount = true_mount();
-  std::vector<HeadShot> shots;
-  for (int k = 0; k < 10; ++k) {
-    const double pan = 15 + 30 * k;
-    const TsaiCamera truth = at_pan(lens, mount, pan);
-    shots.push_back({pan, registered(truth, g), seen_points(truth, g)});
-  }
+  std::vector<HeadShot> shots = session_of(10, 15, 30, g);
   // Two wrong registrations: turned by a degree and a half.
-  for (int k : {3, 7}) {
-    const Eigen::Matrix3d off =
-        Eigen::AngleAxisd(1.5 * kDeg, Eigen::Vector3d::UnitY()).toRotationMatrix();
-    shots[k].camera.R = off * shots[k].camera.R;
-  }
+  for (int k : {3, 7}) turn(shots[k], 1.5, Eigen::Vector3d::UnitY());
   const auto rig = fit_session_rig(shots);
   ASSERT_TRUE(rig);
   EXPECT_EQ(rig->members, (std::vector<int>{0, 1, 2, 4, 5, 6, 8, 9}));
@@ -128,19 +136,10 @@ TEST(SessionRig, FitsOneMountAndLensToPhotosThatEachTradeRotationForPrincipalPoi
 
 TEST(SessionRig, NeedsThreePhotosThatAgree) {
   std::mt19937 g(6);
-  const TsaiCamera lens = true_lens();
-  const CameraMount mount = true_mount();
-  std::vector<HeadShot> shots;
-  for (int k = 0; k < 4; ++k) {
-    const double pan = 20 + 40 * k;
-    const TsaiCamera truth = at_pan(lens, mount, pan);
-    shots.push_back({pan, registered(truth, g), seen_points(truth, g)});
-  }
-  for (int k : {1, 3}) {  // two photos wrong in two different ways
-    const Eigen::Matrix3d off =
-        Eigen::AngleAxisd((k == 1 ? 2 : -3) * kDeg, Eigen::Vector3d::UnitX()).toRotationMatrix();
-    shots[k].camera.R = off * shots[k].camera.R;
-  }
+  std::vector<HeadShot> shots = session_of(4, 20, 40, g);
+  // Two photos wrong in two different ways.
+  turn(shots[1], 2, Eigen::Vector3d::UnitX());
+  turn(shots[3], -3, Eigen::Vector3d::UnitX());
   EXPECT_FALSE(fit_session_rig(shots));
   shots.resize(1);
   EXPECT_FALSE(fit_session_rig(shots));
