@@ -86,7 +86,7 @@ struct ProcessingConfig {
   std::string blend =
       "multiband";  // the final texture: average | rectangular | weighted | multiband
   std::string preview_blend = "weighted";  // the live preview (cheaper)
-  double margin_deg = 8;  // lines beyond a photo's predicted field of view before it is registered
+  double margin_deg = 2;  // lines beyond a photo's registration window before it is registered
   // Place photos by the rig fitted to the session's registered photos
   // (core/session_rig.hpp) once three agree; false: each photo alone.
   bool session_rig = true;

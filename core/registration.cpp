@@ -942,7 +942,7 @@ EdgeAgreement edge_agreement(const cv::Mat& refl8, const cv::Mat& other8, const 
   cv::Mat inner;
   cv::erode(mask, inner, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(7, 7)));
   if (cv::countNonZero(inner) < 200) return out;
-  const cv::Mat er = auto_canny(refl8, 0.10, 0.5), eo = auto_canny(other8, 0.10, 0.5);
+  const cv::Mat er = auto_canny(refl8, 0.10, 0.5), eo = floor_canny(other8, 0.5);
   cv::Mat eo_in = eo & inner, dist;
   if (cv::countNonZero(eo_in) < 20) return out;
   cv::distanceTransform(eo_in == 0, dist, cv::DIST_L2, cv::DIST_MASK_PRECISE);
@@ -1525,9 +1525,11 @@ RegistrationReport::Candidate candidate_of(const RegistrationReport& r, const ch
 
 }  // namespace
 
-RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
-                                  const Placement& placement, const RegistrationOptions& opt,
-                                  const std::optional<TsaiCamera>& intrinsics) {
+namespace {
+
+RegistrationReport register_photo_on(const Scan& scan, const cv::Mat& photo_bgr,
+                                     const Placement& placement, const RegistrationOptions& opt,
+                                     const std::optional<TsaiCamera>& intrinsics) {
   const auto t_all = Clock::now();
   std::optional<CameraPrior> used;
   PhotoEdgeCache cache(photo_bgr);
@@ -1625,6 +1627,41 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
   return rep;
 }
 
+}  // namespace
+
+cv::Range placement_columns(const Scan& scan, const PlanarTransform& t, double margin) {
+  double lo = 1e18, hi = -1e18;
+  for (const cv::Point2d& q : t.photo_outline_in_reflectance()) {
+    lo = std::min(lo, q.x);
+    hi = std::max(hi, q.x);
+  }
+  if (!(hi > lo)) return {0, scan.cols};
+  const double w = hi - lo;
+  const int a = std::clamp(int(std::floor(lo - margin * w)), 0, scan.cols);
+  const int b = std::clamp(int(std::ceil(hi + margin * w)) + 1, 0, scan.cols);
+  return b - a >= 16 ? cv::Range(a, b) : cv::Range(0, scan.cols);
+}
+
+RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
+                                  const Placement& placement, const RegistrationOptions& opt,
+                                  const std::optional<TsaiCamera>& intrinsics) {
+  const cv::Range cols = opt.window_margin < 0
+                             ? cv::Range(0, scan.cols)
+                             : placement_columns(scan, placement.transform, opt.window_margin);
+  if (cols.start == 0 && cols.end == scan.cols)
+    return register_photo_on(scan, photo_bgr, placement, opt, intrinsics);
+  // The cameras are in the laser frame and need no change; what is in
+  // reflectance pixels is moved back to the whole scan's columns.
+  Placement local = placement;
+  local.transform.rect_centre.x -= cols.start;
+  RegistrationReport rep =
+      register_photo_on(scan.columns(cols.start, cols.size()), photo_bgr, local, opt, intrinsics);
+  rep.placement.transform.rect_centre.x += cols.start;
+  rep.rescale.transform.rect_centre.x += cols.start;
+  for (Match& m : rep.matches) m.reflectance.x += cols.start;
+  return rep;
+}
+
 struct EdgeFitObjective::Impl {
   cv::Mat photo;  // owned: the cache refers to it
   mutable PhotoEdgeCache cache;
@@ -1677,7 +1714,7 @@ CameraCheck check_camera(const Scan& scan, const cv::Mat& photo_bgr, const TsaiC
 
 cv::Mat draw_edge_overlay(const cv::Mat& refl8, const cv::Mat& other8, const cv::Mat& mask) {
   cv::Mat out(refl8.size(), CV_8UC3, cv::Scalar(255, 255, 255));
-  const cv::Mat er = auto_canny(refl8, 0.10, 0.5), eo = auto_canny(other8, 0.10, 0.5);
+  const cv::Mat er = auto_canny(refl8, 0.10, 0.5), eo = floor_canny(other8, 0.5);
   out.setTo(cv::Scalar(235, 235, 235), mask == 0);
   out.setTo(cv::Scalar(0, 140, 255), eo & mask);  // photo edges: orange
   out.setTo(cv::Scalar(0, 0, 0), er);             // reflectance edges: black

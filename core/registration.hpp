@@ -78,6 +78,13 @@ struct RegistrationOptions {
   double default_centre_sigma_m = 0.5;
   double rescaled_focal_sigma_rel = 0.2;
   int max_iterations = 6;  // section 5 rounds at most
+  // Beyond the paper: register_photo works on the scan's columns the
+  // placement covers, widened by this fraction of their width on each side
+  // (negative: the whole scan). The edge thresholds come from the images'
+  // own gradients, so over the whole panorama a photo's result depended on
+  // what the rest of the scan held, and the daemon's partial scan and the
+  // finished one registered the same photo differently (docs/registration.md).
+  double window_margin = 0.15;
   // Beyond the paper: the pose (and focal length, without given intrinsics)
   // refined on edges at the photo's resolution after section 5
   // (refine_on_edges). Kept unless the edge agreement at the scan's
@@ -214,6 +221,10 @@ std::optional<Placement> predict_placement(const Scan& scan, cv::Size photo_size
 std::vector<Placement> search_placements(const Scan& scan, const cv::Mat& photo_bgr, int candidates,
                                          const RescaleOptions& options = {},
                                          std::optional<double> known_focal_px = std::nullopt);
+
+// The scan's columns (window_margin in RegistrationOptions) a
+// registration from `placement` works on.
+cv::Range placement_columns(const Scan& scan, const PlanarTransform& placement, double margin);
 
 RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
                                   const Placement& placement,

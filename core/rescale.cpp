@@ -40,16 +40,33 @@ std::vector<cv::Point2d> PlanarTransform::photo_outline_in_reflectance() const {
           to_reflectance({0, h})};
 }
 
-cv::Mat auto_canny(const cv::Mat& grey8, double edge_fraction, double low_ratio) {
-  cv::Mat blurred, gx, gy, mag;
+namespace {
+
+struct Gradients {
+  cv::Mat gx, gy;
+};
+
+Gradients smoothed_gradients(const cv::Mat& grey8) {
+  cv::Mat blurred;
+  Gradients g;
   cv::GaussianBlur(grey8, blurred, cv::Size(0, 0), 1.2);
-  cv::Sobel(blurred, gx, CV_16S, 1, 0);
-  cv::Sobel(blurred, gy, CV_16S, 0, 1);
+  cv::Sobel(blurred, g.gx, CV_16S, 1, 0);
+  cv::Sobel(blurred, g.gy, CV_16S, 0, 1);
+  return g;
+}
+
+// The floor of the high threshold: a step of about one grey level per pixel.
+constexpr double kCannyFloor = 8.0;
+
+}  // namespace
+
+cv::Mat auto_canny(const cv::Mat& grey8, double edge_fraction, double low_ratio) {
+  const Gradients g = smoothed_gradients(grey8);
   // Thresholds from the image's own gradients: the strongest `edge_fraction`
   // of the pixels seed edges, so speckle and fine texture do not.
-  cv::Mat fx, fy;
-  gx.convertTo(fx, CV_32F);
-  gy.convertTo(fy, CV_32F);
+  cv::Mat fx, fy, mag;
+  g.gx.convertTo(fx, CV_32F);
+  g.gy.convertTo(fy, CV_32F);
   cv::magnitude(fx, fy, mag);
   std::vector<float> v;
   v.reserve(mag.total() / 4 + 1);
@@ -58,9 +75,16 @@ cv::Mat auto_canny(const cv::Mat& grey8, double edge_fraction, double low_ratio)
   if (v.size() < 20) return cv::Mat::zeros(grey8.size(), CV_8U);
   const size_t k = std::min(v.size() - 1, static_cast<size_t>((1 - edge_fraction) * v.size()));
   std::nth_element(v.begin(), v.begin() + k, v.end());
-  const double high = std::max(8.0, double(v[k]));
+  const double high = std::max(kCannyFloor, double(v[k]));
   cv::Mat edges;
-  cv::Canny(gx, gy, edges, low_ratio * high, high, true);
+  cv::Canny(g.gx, g.gy, edges, low_ratio * high, high, true);
+  return edges;
+}
+
+cv::Mat floor_canny(const cv::Mat& grey8, double low_ratio) {
+  const Gradients g = smoothed_gradients(grey8);
+  cv::Mat edges;
+  cv::Canny(g.gx, g.gy, edges, low_ratio * kCannyFloor, kCannyFloor, true);
   return edges;
 }
 

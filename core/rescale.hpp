@@ -59,6 +59,9 @@ struct RescaleResult {
 
 // Canny with thresholds from the image's own gradient statistics.
 cv::Mat auto_canny(const cv::Mat& grey8, double edge_fraction, double low_ratio);
+// Canny at auto_canny's floor (a gradient of about one grey level per
+// pixel), whatever the image holds: every edge of a smooth, resampled image.
+cv::Mat floor_canny(const cv::Mat& grey8, double low_ratio);
 
 // `valid` masks the reflectance cells that had a return (edges at no-return
 // borders are kept: the sky line is a real feature).

@@ -64,8 +64,11 @@ Processor::Processor(const RigConfig& rig, std::string session_dir, const Proces
   const double r = rig.mount.roll_deg * M_PI / 180;
   const double across =
       std::abs(std::cos(r)) * rig.camera.width + std::abs(std::sin(r)) * rig.camera.height;
-  half_fov_deg_ =
-      std::atan(across / 2 / rig.camera.focal_px) * 180 / M_PI + std::abs(rig.mount.yaw_deg);
+  const double half_view_deg = std::atan(across / 2 / rig.camera.focal_px) * 180 / M_PI;
+  half_fov_deg_ = half_view_deg + std::abs(rig.mount.yaw_deg);
+  // The registration works on the columns of the view widened on each side
+  // (RegistrationOptions::window_margin): those must all be there.
+  window_deg_ = 2 * half_view_deg * std::max(0.0, RegistrationOptions{}.window_margin);
   std::error_code ec;
   fs::create_directories(preview_dir(), ec);
   for (int i = 0; i < std::max(1, o_.workers); ++i) workers_.emplace_back([this] { worker(); });
@@ -130,7 +133,7 @@ void Processor::scan_complete() {
 }
 
 bool Processor::covered_locked(const PhotoProgress& p) const {
-  return complete_ || max_angle_deg_ >= p.pan_deg + half_fov_deg_ + o_.margin_deg;
+  return complete_ || max_angle_deg_ >= p.pan_deg + half_fov_deg_ + window_deg_ + o_.margin_deg;
 }
 
 void Processor::dispatch_locked() {

@@ -51,9 +51,10 @@ struct PhotoProgress {
 
 struct ProcessorOptions {
   int workers = 1;
-  // Lines beyond the predicted field of view before registering: the end of
-  // the lines so far is an edge the photo does not have, kept out of its view.
-  double margin_deg = 8;
+  // Lines beyond the predicted field of view and the registration's window
+  // around it before registering: the end of the lines so far is an edge
+  // the photo does not have, kept out of what the registration looks at.
+  double margin_deg = 2;
   BlendMode preview_blend = BlendMode::kWeighted;
   BlendMode final_blend = BlendMode::kMultiband;
   int texture_threads = 0;
@@ -112,6 +113,7 @@ class Processor {
   std::string dir_;
   ProcessorOptions o_;
   double half_fov_deg_ = 30;
+  double window_deg_ = 0;  // the registration's window beyond the view
 
   mutable std::mutex m_;  // photos_, jobs_, state
   std::condition_variable cv_;

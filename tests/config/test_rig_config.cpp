@@ -63,7 +63,7 @@ TEST(RigConfig, TheShippedScanrigTomlLoads) {
   EXPECT_EQ(c->link.transport, "tcp");
   EXPECT_EQ(c->storage.fsync, "interval");
   EXPECT_EQ(c->processing.blend, "multiband");
-  EXPECT_EQ(c->processing.margin_deg, 8);
+  EXPECT_EQ(c->processing.margin_deg, 2);
 }
 
 TEST(RigConfig, EmptyFileMeansDefaults) {

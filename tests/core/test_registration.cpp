@@ -83,6 +83,43 @@ TEST_F(Registration, FindsTheTrueCameraFromThePanAngle) {
   }
 }
 
+// What the scan holds away from the photo does not change its
+// registration: the same photo on the same scan with other reflectances
+// beyond its window (of another place, or none yet: the daemon's partial
+// scan) gives the same camera, and the pictures' coordinates are the whole
+// scan's.
+TEST_F(Registration, APhotosRegistrationSeesOnlyTheColumnsAroundItsView) {
+  const sim::Station& st = *station_;
+  const sim::Shot& shot = st.shots[1];
+  const auto place = predict_placement(st.scan, shot.image.size(), st.nominal.camera.focal_px,
+                                       st.nominal.mount, shot.pan_deg);
+  ASSERT_TRUE(place);
+  const RegistrationOptions ro = with_rig_prior(st, shot.pan_deg);
+  const cv::Range window = placement_columns(st.scan, place->transform, ro.window_margin);
+  EXPECT_GT(window.start, 0);
+  EXPECT_LT(window.end, st.scan.cols / 2) << "photo 1 is in the first half";
+  // Beyond the window: speckle, the strongest gradients of the scan.
+  Scan part = st.scan;
+  part.reflectance = st.scan.reflectance.clone();  // the fixture's scan stays as it is
+  cv::Mat far = part.reflectance.colRange(window.end, part.cols);
+  cv::randu(far, 0.f, 1.f);
+  const RegistrationReport whole = register_photo(st.scan, shot.image, *place, ro);
+  const RegistrationReport cut = register_photo(part, shot.image, *place, ro);
+  ASSERT_TRUE(whole.camera && cut.camera);
+  EXPECT_EQ(whole.success, cut.success);
+  EXPECT_EQ(whole.camera->R, cut.camera->R);
+  EXPECT_EQ(whole.camera->T, cut.camera->T);
+  EXPECT_EQ(whole.camera->f, cut.camera->f);
+  EXPECT_LT(median_error(st.scan, shot.truth, *whole.camera), 2.0);
+  // The rescaled placement and the matches are in the whole scan's cells.
+  EXPECT_NEAR(whole.rescale.transform.rect_centre.x, place->transform.rect_centre.x, 20);
+  ASSERT_FALSE(whole.matches.empty());
+  for (const Match& m : whole.matches) {
+    EXPECT_GE(m.reflectance.x, window.start);
+    EXPECT_LT(m.reflectance.x, window.end);
+  }
+}
+
 TEST_F(Registration, RefusesACameraTurnedFarFromWhereTheRigPointsIt) {
   // The photo placed where it is, but the rig's mount said to point 8
   // degrees to the side: the right camera contradicts the rig, and the gate

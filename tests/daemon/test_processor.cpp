@@ -12,8 +12,10 @@
 #include <opencv2/imgcodecs.hpp>
 #include <thread>
 
+#include "core/camera_io.hpp"
 #include "daemon/processor.hpp"
 #include "simulators/station.hpp"
+#include "tools/register.hpp"
 
 namespace scanrig {
 namespace {
@@ -42,7 +44,7 @@ void wait_idle(const Processor& p, std::chrono::seconds bound = 60s) {
 
 TEST(Processor, APhotoIsRegisteredOnceTheLinesCoverItsViewAndTheMargin) {
   sim::StationOptions so;
-  so.seed = 11;
+  so.seed = 12;  // its photo 0 registers alone at this resolution
   so.photos = 2;
   so.scanner.rows = 222;
   so.scanner.columns = 925;
@@ -62,9 +64,11 @@ TEST(Processor, APhotoIsRegisteredOnceTheLinesCoverItsViewAndTheMargin) {
   const double pan = st.shots[0].pan_deg;
   proc.photo_taken(0, pan, photo);
   proc.photo_missed(1, "camera: no frame");
-  // The nominal camera's half field of view across the lines, and the margin.
-  const double half =
+  // The nominal camera's half field of view across the lines, the window
+  // the registration works on beyond it, and the margin.
+  const double view =
       std::atan(st.nominal.camera.width / 2.0 / st.nominal.camera.focal_px) * 180 / M_PI;
+  const double half = view * (1 + 2 * RegistrationOptions{}.window_margin);
   int first_registering = -1;
   for (int c = 0; c < st.scan.cols; ++c) {
     const ScanLine l = line_of(st.scan, c);
@@ -82,8 +86,27 @@ TEST(Processor, APhotoIsRegisteredOnceTheLinesCoverItsViewAndTheMargin) {
   const PhotoProgress p0 = proc.photos()[0];
   ASSERT_TRUE(p0.state == PhotoState::kRegistered || p0.state == PhotoState::kFailed);
   EXPECT_TRUE(fs::exists(dir / "registration" / "00" / "report.json"));
+  // The photo registered on the lines so far as it does offline on the
+  // finished scan, passed or not: the registration sees only the columns
+  // of its window.
+  RegisterInputs in;
+  in.rig = st.nominal;
+  in.pan_deg = pan;
+  auto offline = register_with_rig(st.scan, Photo{st.shots[0].image, {}, pan}, in);
+  ASSERT_TRUE(offline);
+  EXPECT_EQ(offline->success, p0.state == PhotoState::kRegistered) << offline->reason;
+  auto daemons = read_camera_yml((dir / "registration" / "00" / "camera.yml").string());
+  ASSERT_TRUE(daemons) << daemons.error().message;
+  ASSERT_TRUE(offline->camera && offline->exported);
+  double worst = 0;
+  for (const auto& X : points_in_view(st.scan, *offline->camera)) {
+    const auto a = daemons->camera.project(X), b = offline->exported->camera.project(X);
+    worst = std::max(worst, a && b ? (*a - *b).norm() : 1e9);
+  }
+  // Not to the bit: the lines carry ranges and angles, the scan file points.
+  EXPECT_LT(worst, 0.25);
   if (p0.state == PhotoState::kRegistered) {
-    EXPECT_TRUE(p0.camera.has_value());
+    ASSERT_TRUE(p0.camera.has_value());
     EXPECT_GE(p0.preview_latency_s, 0);
     const cv::Mat preview = cv::imread((dir / "preview" / "texture.png").string());
     EXPECT_EQ(preview.size(), cv::Size(st.scan.cols, st.scan.rows));
