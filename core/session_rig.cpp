@@ -99,6 +99,61 @@ std::vector<Eigen::Vector3d> points_in_view(const Scan& scan, const TsaiCamera& 
   return out;
 }
 
+namespace {
+
+// The rig started from shot `seed`'s camera and fitted to `members` at
+// once: least squares over the pixel distances between the rig's
+// projections of each member's points and the member's own camera's.
+SessionRig fit_to(std::span<const HeadShot> shots, const std::vector<int>& members, int seed) {
+  const TsaiCamera& start = shots[size_t(seed)].camera;
+  SessionRig seed_rig;
+  seed_rig.camera_from_head =
+      pose_of(start) * head_from_laser(shots[size_t(seed)].pan_deg).inverse();
+  seed_rig.lens = start;
+  std::vector<std::vector<Eigen::Vector2d>> target;
+  int m = 0;
+  for (int i : members) {
+    const HeadShot& s = shots[size_t(i)];
+    auto& t = target.emplace_back();
+    for (const auto& X : s.points) {
+      const auto p = s.camera.project(X);
+      t.push_back(p ? *p : Eigen::Vector2d(-1e6, -1e6));
+    }
+    m += static_cast<int>(s.points.size());
+  }
+  auto res = [&](const Eigen::VectorXd& x) {
+    const SessionRig r = perturbed(seed_rig, x);
+    Eigen::VectorXd e(2 * m);
+    int k = 0;
+    for (size_t mi = 0; mi < members.size(); ++mi) {
+      const HeadShot& s = shots[size_t(members[mi])];
+      const TsaiCamera c = predict_camera(r, s.pan_deg);
+      for (size_t p = 0; p < s.points.size(); ++p) {
+        const auto q = c.project(s.points[p]);
+        // Cut at 20 px: a point the lens folds back costs like one far off.
+        const Eigen::Vector2d dq =
+            q ? Eigen::Vector2d(*q - target[mi][p]) : Eigen::Vector2d(20, 20);
+        e(k++) = std::clamp(dq.x(), -20.0, 20.0);
+        e(k++) = std::clamp(dq.y(), -20.0, 20.0);
+      }
+    }
+    return e;
+  };
+  Eigen::VectorXd x = Eigen::VectorXd::Zero(11);
+  LmOptions lo;
+  lo.max_iterations = 50;
+  lo.relative_tolerance = 1e-8;
+  levenberg_marquardt(res, x, lo);
+  return perturbed(seed_rig, x);
+}
+
+// The shot's distance from the rig (median px over its points).
+double residual_of(const SessionRig& rig, const HeadShot& s) {
+  return discrepancy(predict_camera(rig, s.pan_deg), s.camera, s.points);
+}
+
+}  // namespace
+
 std::optional<SessionRig> fit_session_rig(std::span<const HeadShot> shots,
                                           const SessionRigOptions& o) {
   const int n = static_cast<int>(shots.size());
@@ -109,7 +164,24 @@ std::optional<SessionRig> fit_session_rig(std::span<const HeadShot> shots,
       if (i != j)
         d(i, j) =
             discrepancy(carried(shots[j], shots[i].pan_deg), shots[i].camera, shots[i].points);
-  auto agree = [&](int i, int j) { return std::max(d(i, j), d(j, i)) <= o.agree_px; };
+  // Two shots agree when one rig projects both within agree_px of their
+  // own cameras. Carrying one camera to the other's pan angle tells it
+  // at once when it is close; when it is not, the two may still share a
+  // rig: a photo's centre and rotation trade against each other, and a
+  // camera right in its own photo carries that trade to the other's, at
+  // other depths. A pair that far apart is fitted.
+  Eigen::MatrixXd pair = Eigen::MatrixXd::Constant(n, n, 1e9);
+  for (int i = 0; i < n; ++i)
+    for (int j = i + 1; j < n; ++j) {
+      if (shots[i].points.empty() || shots[j].points.empty()) continue;
+      double v = std::max(d(i, j), d(j, i));
+      if (v > o.agree_px && v <= o.pair_fit_px) {
+        const SessionRig r = fit_to(shots, {i, j}, shots[i].trusted || !shots[j].trusted ? i : j);
+        v = std::max(residual_of(r, shots[i]), residual_of(r, shots[j]));
+      }
+      pair(i, j) = pair(j, i) = v;
+    }
+  auto agree = [&](int i, int j) { return pair(i, j) <= o.agree_px; };
   // The largest agreeing set around one trusted shot; of equal sets, the
   // tighter.
   std::vector<int> best;
@@ -122,7 +194,7 @@ std::optional<SessionRig> fit_session_rig(std::span<const HeadShot> shots,
     for (int j = 0; j < n; ++j)
       if (!shots[j].points.empty() && (i == j || agree(i, j))) {
         m.push_back(j);
-        spread += std::max(d(i, j), d(j, i));
+        if (i != j) spread += pair(i, j);
       }
     if (m.size() > best.size() || (m.size() == best.size() && spread < best_spread)) {
       best = std::move(m);
@@ -138,55 +210,19 @@ std::optional<SessionRig> fit_session_rig(std::span<const HeadShot> shots,
   };
   if (!enough(best)) return std::nullopt;
 
-  // One mount and one lens for the members, started from the seed shot's.
-  const TsaiCamera& start = shots[seed].camera;
-  SessionRig seed_rig;
-  seed_rig.camera_from_head = pose_of(start) * head_from_laser(shots[seed].pan_deg).inverse();
-  seed_rig.lens = start;
-  auto rig_at = [&](const Eigen::VectorXd& x) { return perturbed(seed_rig, x); };
-  // The members' own projections, the targets.
-  std::vector<std::vector<Eigen::Vector2d>> target(n);
-  for (int i = 0; i < n; ++i)
-    for (const auto& X : shots[i].points) {
-      const auto p = shots[i].camera.project(X);
-      target[i].push_back(p ? *p : Eigen::Vector2d(-1e6, -1e6));
-    }
-  Eigen::VectorXd x = Eigen::VectorXd::Zero(11);
+  // One mount and one lens for the members, started from the seed shot's;
+  // then every shot the fit explains is a member, and it is fitted again.
   std::vector<int> members = best;
   SessionRig rig;
   std::vector<int> fitted;
   for (int round = 0; round < 3; ++round) {
-    int m = 0;
-    for (int i : members) m += static_cast<int>(shots[i].points.size());
-    auto res = [&](const Eigen::VectorXd& xx) {
-      const SessionRig r = rig_at(xx);
-      Eigen::VectorXd e(2 * m);
-      int k = 0;
-      for (int i : members) {
-        const TsaiCamera c = predict_camera(r, shots[i].pan_deg);
-        for (size_t p = 0; p < shots[i].points.size(); ++p) {
-          const auto q = c.project(shots[i].points[p]);
-          // Cut at 20 px: a point the lens folds back costs like one far off.
-          const Eigen::Vector2d dq =
-              q ? Eigen::Vector2d(*q - target[i][p]) : Eigen::Vector2d(20, 20);
-          e(k++) = std::clamp(dq.x(), -20.0, 20.0);
-          e(k++) = std::clamp(dq.y(), -20.0, 20.0);
-        }
-      }
-      return e;
-    };
-    LmOptions lo;
-    lo.max_iterations = 50;
-    lo.relative_tolerance = 1e-8;
-    levenberg_marquardt(res, x, lo);
-    rig = rig_at(x);
+    rig = fit_to(shots, members, seed);
     fitted = members;
     rig.residual_px.assign(n, 1e9);
     std::vector<int> next;
     for (int i = 0; i < n; ++i) {
       if (shots[i].points.empty()) continue;
-      rig.residual_px[i] =
-          discrepancy(predict_camera(rig, shots[i].pan_deg), shots[i].camera, shots[i].points);
+      rig.residual_px[i] = residual_of(rig, shots[i]);
       if (rig.residual_px[i] <= o.member_px) next.push_back(i);
     }
     if (!enough(next)) return std::nullopt;

@@ -47,6 +47,9 @@ struct SessionRigOptions {
   // camera's principal point and its rotation trade against each other
   // from photo to photo.
   double agree_px = 4;
+  // Shots further apart than agree_px, but within this, agree when one rig
+  // fitted to the two of them is within agree_px of each.
+  double pair_fit_px = 60;
   // After the joint fit, a shot stays a member when the fit projects its
   // points within this (median) of its own camera.
   double member_px = 3;

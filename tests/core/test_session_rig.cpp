@@ -134,6 +134,57 @@ TEST(SessionRig, FitsOneMountAndLensToPhotosThatEachTradeRotationForPrincipalPoi
   EXPECT_NEAR(rig->lens.f, lens.f, 0.01 * lens.f);
 }
 
+// Photos of scenes at different depths, each registered alone with its
+// centre a few centimetres aside and the turn that makes up for it at its
+// own scene's depth: right in its own photo, each camera carried to another
+// pan angle, where the scene is nearer or further, is many pixels off. One
+// rig fitted to any two explains both, and the four make one rig.
+TEST(SessionRig, PhotosThatTradeTheirCentreForTheirTurnAgreeWhenOneRigExplainsThem) {
+  std::mt19937 g(8);
+  std::uniform_real_distribution<double> u(-1, 1);
+  const TsaiCamera lens = true_lens();
+  const CameraMount mount = true_mount();
+  const double depths[] = {2.5, 4, 6, 9};
+  std::vector<HeadShot> shots;
+  for (int k = 0; k < 4; ++k) {
+    const double pan = 20 + 45 * k;
+    const TsaiCamera truth = at_pan(lens, mount, pan);
+    HeadShot s{pan, truth, {}};
+    for (int p = 0; p < 150; ++p) {
+      const Eigen::Vector2d px((0.5 + 0.45 * u(g)) * lens.width, (0.5 + 0.45 * u(g)) * lens.height);
+      const Eigen::Vector2d q = truth.undistorted_sensor(px);
+      const Eigen::Vector3d xc =
+          Eigen::Vector3d(q.x() / truth.f, q.y() / truth.f, 1) * depths[k] * (1 + 0.04 * u(g));
+      s.points.push_back(truth.R.transpose() * (xc - truth.T));
+    }
+    // The centre 5 cm aside (in the camera's x/y), turned back at its depth.
+    const double a = M_PI * (k + 0.5) / 2;
+    const Eigen::Vector3d aside(0.05 * std::cos(a), 0.05 * std::sin(a), 0);
+    const Eigen::Matrix3d back =
+        (Eigen::AngleAxisd(std::atan(aside.x() / depths[k]), Eigen::Vector3d::UnitY()) *
+         Eigen::AngleAxisd(-std::atan(aside.y() / depths[k]), Eigen::Vector3d::UnitX()))
+            .toRotationMatrix();
+    const Eigen::Vector3d centre = -truth.R.transpose() * truth.T + truth.R.transpose() * aside;
+    s.camera.R = back * truth.R;
+    s.camera.T = -s.camera.R * centre;
+    EXPECT_LT(median_distance(s.camera, truth, s.points), 1.5) << "shot " << k;
+    shots.push_back(std::move(s));
+  }
+  // Carried to each other, no two are within 4 px of each other.
+  const auto rig = fit_session_rig(shots);
+  ASSERT_TRUE(rig);
+  EXPECT_EQ(rig->members, (std::vector<int>{0, 1, 2, 3}));
+  for (double pan : {40.0, 110.0}) {
+    const TsaiCamera truth = at_pan(lens, mount, pan);
+    EXPECT_LT(median_distance(predict_camera(*rig, pan), truth, seen_points(truth, g)), 1.5)
+        << "pan " << pan;
+  }
+  // Told to compare the carried cameras only, it finds no rig.
+  SessionRigOptions carried_only;
+  carried_only.pair_fit_px = 0;
+  EXPECT_FALSE(fit_session_rig(shots, carried_only));
+}
+
 TEST(SessionRig, NeedsThreePhotosThatAgree) {
   std::mt19937 g(6);
   std::vector<HeadShot> shots = session_of(4, 20, 40, g);
