@@ -109,7 +109,8 @@ class Rig : public ::testing::Test {
   void TearDown() override {
     daemon_ = Child();
     rig_ = Child();
-    if (!HasFailure()) fs::remove_all(dir_);
+    // SCANRIG_KEEP_TEST_DIRS keeps a passing test's files to look at.
+    if (!HasFailure() && !std::getenv("SCANRIG_KEEP_TEST_DIRS")) fs::remove_all(dir_);
   }
 
   // The configuration, with `from` replaced by `to` (to make it wrong).
@@ -276,13 +277,13 @@ TEST_F(Rig, WholeScanTakesEveryPhotoAtItsAngleRegistersAndWritesTheModel) {
     const double err = sim::median_error_px(*scan, *truth, cam->camera, 1);
     std::printf("photo %d: registered, %.2f px from the true camera (edge %.2f px)\n", i, err,
                 p["median_edge_px"].get<double>());
-    // Issue 3's target is 2 px; a camera that passed the gate is at least
-    // not far off (the registration's accuracy is measured in its benchmark).
-    EXPECT_LT(err, 8.0) << "photo " << i;
+    // The product's target: within 2 px of the truth (over many stations
+    // the registration bench measures how often; this one must).
+    EXPECT_LT(err, 2.0) << "photo " << i;
   }
-  // How many pass the gate is the registration engine's (issue 3): reported, not asserted.
   std::printf("%d of %zu photos registered\n", registered, s["photos"].size());
   EXPECT_EQ(s["result"]["registered"], registered);
+  EXPECT_EQ(registered, 4) << "every photo, by itself or by the session's rig";
 }
 
 TEST_F(Rig, AScannerThatHangsUpMidScanIsReconnectedAndNoLineIsLost) {
