@@ -187,14 +187,15 @@ Scan Processor::snapshot(bool cropped) const {
   return scan_from_lines(lines_, rig_.scanner.rows, columns);
 }
 
-void Processor::register_job(int index, int attempt) {
+void Processor::register_job(int index, int attempt, bool rig_only) {
   // A worker must not take the daemon down: whatever the engine throws
   // (OpenCV on a photo it cannot handle) fails this photo only.
   try {
-    register_photo_now(index, attempt);
+    register_photo_now(index, attempt, rig_only);
   } catch (const std::exception& e) {
     std::lock_guard lock(m_);
     if (photos_[size_t(index)].attempt != attempt) return;
+    if (rig_only) return;  // its failure stands
     photos_[size_t(index)].state = PhotoState::kFailed;
     photos_[size_t(index)].note = std::string("registration stopped: ") + e.what();
   }
@@ -211,7 +212,7 @@ void Processor::final_job() {
   }
 }
 
-void Processor::register_photo_now(int index, int attempt) {
+void Processor::register_photo_now(int index, int attempt, bool rig_only) {
   const auto t0 = Clock::now();
   PhotoProgress p;
   Clock::time_point covered;
@@ -248,20 +249,32 @@ void Processor::register_photo_now(int index, int attempt) {
       else
         rig_said = r.reason;
     }
+    if (!rep && rig_only) return;  // no rig, or one it disagrees with: its failure stands
     if (!rep) {
       version = 0;
       auto r = register_with_rig(lines_so_far, *photo, in);
       if (r) {
         rep = std::move(*r);
         if (!rig_said.empty() && !rep->success) rep->reason += "; " + rig_said;
-        learn_from(index, lines_so_far, *rep);
+        if (learn_from(index, lines_so_far, *rep) && !rep->success) {
+          // The rig this photo has just completed places it at once.
+          {
+            std::lock_guard lock(rig_m_);
+            rig_now = session_rig_;
+            version = rig_version_;
+          }
+          if (rig_now) place_by_session(lines_so_far, *photo, in, *rig_now, *rep);
+          if (!rep->session.used) version = 0;
+        }
       } else {
         problem = r.error().message;
       }
     }
+    // camera.yml and report.json now; the pictures once the photo is in
+    // the preview (they are most of the writing's time).
     if (rep)
-      if (auto w =
-              write_registration(lines_so_far, *photo, in, *rep, dir_ + "/registration/" + name);
+      if (auto w = write_registration(lines_so_far, *photo, in, *rep,
+                                      dir_ + "/registration/" + name, false);
           !w)
         problem = w.error().message;
   }
@@ -305,11 +318,19 @@ void Processor::register_photo_now(int index, int attempt) {
       }
     }
   }
+  const double preview_s = ok ? since(t1) : 0;
+  const auto blended = Clock::now();
+  if (rep && photo) {
+    RegisterInputs in;
+    in.rig = rig_;
+    in.pan_deg = p.pan_deg;
+    write_registration_pictures(lines_so_far, *photo, in, *rep, dir_ + "/registration/" + name);
+  }
   std::lock_guard lock(m_);
   PhotoProgress& q = photos_[size_t(index)];
   if (q.attempt != attempt) return;  // retaken meanwhile: that photo's job counts
   q.register_s = register_s;
-  q.preview_s = ok ? since(t1) : 0;
+  q.preview_s = preview_s;
   if (rep) {
     q.inliers = rep->inliers;
     q.median_edge_px = rep->median_edge_after_px;
@@ -319,7 +340,7 @@ void Processor::register_photo_now(int index, int attempt) {
     q.state = PhotoState::kRegistered;
     q.camera = rep->exported->camera;
     q.by_rig = rep->session.used;
-    q.preview_latency_s = since(covered);
+    q.preview_latency_s = std::chrono::duration<double>(blended - covered).count();
     std::lock_guard rig_lock(rig_m_);
     placed_with_[index] = rep->session.used ? version : 0;
   } else {
@@ -328,8 +349,8 @@ void Processor::register_photo_now(int index, int attempt) {
   }
 }
 
-void Processor::learn_from(int index, const Scan& scan, const RegistrationReport& rep) {
-  if (!o_.session_rig) return;
+bool Processor::learn_from(int index, const Scan& scan, const RegistrationReport& rep) {
+  if (!o_.session_rig) return false;
   double pan = NAN;
   {
     std::lock_guard plock(m_);  // before rig_m_: the order the others take them in
@@ -349,18 +370,34 @@ void Processor::learn_from(int index, const Scan& scan, const RegistrationReport
     std::lock_guard lock(rig_m_);
     own_reports_[index] = std::move(kept);
     const bool had = own_shots_.erase(index) > 0;  // a retake replaces its photo
-    if (!shot && !had) return;                     // nothing changed
+    if (!shot && !had) return false;               // nothing changed
     if (shot) own_shots_[index] = *shot;
     for (const auto& [i, s] : own_shots_) shots.push_back(s);
     generation = ++shots_generation_;
   }
   auto fitted = fit_session_rig(shots);
-  std::lock_guard lock(rig_m_);
-  if (generation != shots_generation_) return;  // a later photo's fit has more to go on
-  if (fitted || session_rig_) {
+  int version = 0;
+  {
+    std::lock_guard lock(rig_m_);
+    if (generation != shots_generation_) return false;  // a later photo's fit has more to go on
+    if (!fitted && !session_rig_) return false;
     session_rig_ = std::move(fitted);
-    ++rig_version_;
+    version = ++rig_version_;
+    if (!session_rig_) return false;
   }
+  // The photos that failed before this rig: offered to it (a check of
+  // their edges at its camera), each once per rig.
+  std::lock_guard lock(m_);
+  std::lock_guard rig_lock(rig_m_);
+  for (const PhotoProgress& p : photos_) {
+    if (p.index == index || p.state != PhotoState::kFailed || p.path.empty() ||
+        !std::isfinite(p.pan_deg) || offered_to_[p.index] == version)
+      continue;
+    offered_to_[p.index] = version;
+    jobs_.push_back([this, i = p.index, a = p.attempt] { register_job(i, a, true); });
+  }
+  cv_.notify_all();
+  return true;
 }
 
 void Processor::place_by_final_rig(const Scan& scan) {

@@ -98,11 +98,15 @@ class Processor {
   using Clock = std::chrono::steady_clock;
   void dispatch_locked();
   bool covered_locked(const PhotoProgress& p) const;
-  void register_job(int index, int attempt);  // these two catch what the others throw
+  // These two catch what the others throw. rig_only: a photo that failed,
+  // placed by a newer rig if it agrees with it, else left as it was.
+  void register_job(int index, int attempt, bool rig_only = false);
   void final_job();
-  void register_photo_now(int index, int attempt);
-  // A photo's registration alone, for the session's rig: refits it.
-  void learn_from(int index, const Scan& scan, const RegistrationReport& rep);
+  void register_photo_now(int index, int attempt, bool rig_only);
+  // A photo's registration alone, for the session's rig: refits it. True
+  // when that gave a new rig; the photos that failed before are then given
+  // to it (rig-only jobs).
+  bool learn_from(int index, const Scan& scan, const RegistrationReport& rep);
   // Before the final texture: the photos the final rig has not placed yet.
   void place_by_final_rig(const Scan& scan);
   void write_final_now();
@@ -138,6 +142,7 @@ class Processor {
   int rig_version_ = 0;
   int shots_generation_ = 0;  // own_shots_ changes; a fit of an older set is dropped
   std::map<int, int> placed_with_;
+  std::map<int, int> offered_to_;  // the rig version a failed photo was last offered to
 
   std::mutex blend_m_;  // one blend at a time; the layers blended so far
   std::vector<PhotoLayer> layers_;

@@ -203,9 +203,10 @@ Result<RegistrationReport> register_and_write(const Scan& scan, const Photo& pho
 }
 
 Result<void> write_registration(const Scan& scan, const Photo& photo_in, const RegisterInputs& in,
-                                const RegistrationReport& rep, const std::string& out_dir) {
+                                const RegistrationReport& rep, const std::string& out_dir,
+                                bool pictures) {
   const PreparedPhoto prepared = prepare(photo_in, in);
-  const Photo* photo = &prepared.photo;  // the pictures show what was registered
+  const Photo* photo = &prepared.photo;
   std::error_code ec;
   std::filesystem::create_directories(out_dir, ec);
   if (ec) return fail(ErrorCode::kIo, out_dir + ": cannot create: " + ec.message());
@@ -284,7 +285,15 @@ Result<void> write_registration(const Scan& scan, const Photo& photo_in, const R
   j["candidates"] = cands;
   if (rep.exported) j["opencv_export_max_residual_px"] = rep.exported->max_residual_px;
   std::ofstream(out_dir + "/report.json") << j.dump(1) << "\n";
+  if (pictures) write_registration_pictures(scan, photo_in, in, rep, out_dir);
+  return {};
+}
 
+void write_registration_pictures(const Scan& scan, const Photo& photo_in, const RegisterInputs& in,
+                                 const RegistrationReport& rep, const std::string& out_dir) {
+  const PreparedPhoto prepared = prepare(photo_in, in);
+  const Photo* photo = &prepared.photo;  // the pictures show what was registered
+  const PlanarTransform& t = rep.rescale.transform;
   // Diagnostic pictures (the paper's Figs. 3, 4 and 5).
   const cv::Mat refl8 = scan.reflectance_image();
   const cv::Rect crop = area(rep, refl8.size());
@@ -309,7 +318,6 @@ Result<void> write_registration(const Scan& scan, const Photo& photo_in, const R
     cv::imwrite(out_dir + "/matches.png",
                 draw_matches(refl8, photo->bgr, rep.matches, rep.inlier_mask));
   }
-  return {};
 }
 
 nlohmann::json candidate_json(const RegistrationReport::Candidate& c) {

@@ -44,10 +44,16 @@ Result<RegistrationReport> register_with_rig(const Scan& scan, const Photo& phot
                                              const RegisterInputs& in);
 Result<RegistrationReport> register_and_write(const Scan& scan, const Photo& photo,
                                               const RegisterInputs& in, const std::string& out_dir);
-// camera.yml, report.json and the pictures of a registration with these
-// inputs (register_and_write's second half).
+// camera.yml, report.json and (unless told not to) the pictures of a
+// registration with these inputs (register_and_write's second half).
 Result<void> write_registration(const Scan& scan, const Photo& photo, const RegisterInputs& in,
-                                const RegistrationReport& report, const std::string& out_dir);
+                                const RegistrationReport& report, const std::string& out_dir,
+                                bool pictures = true);
+// The pictures alone (the paper's Figs. 3, 4 and 5: edges before and after,
+// the re-projected red channel, the matches), into a folder that exists;
+// the daemon draws them after the photo is in the preview.
+void write_registration_pictures(const Scan& scan, const Photo& photo, const RegisterInputs& in,
+                                 const RegistrationReport& report, const std::string& out_dir);
 
 // The head's angle for a photo: given, or recorded beside it (photos/NN.json)
 // when the rig is described and no rectangle is.

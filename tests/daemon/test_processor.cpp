@@ -133,9 +133,12 @@ TEST(Processor, APhotoIsRegisteredOnceTheLinesCoverItsViewAndTheMargin) {
 // Station 1000 at the paper's resolution: its first photos register alone
 // (bench/, pan mode), the rig is fitted to them, and the photos after are
 // placed by it; at the end every photo is placed by the final rig.
+// Station 1003: photos 0 and 2 fail alone (bench/, pan mode), 1 passes, 3
+// is on the gate's edge and 4 passes. The rig forms with the second photo
+// that passes; those that failed before are then placed by it at once.
 TEST(Processor, OnceThreePhotosAgreeTheRestArePlacedByTheSessionsRig) {
   sim::StationOptions so;
-  so.seed = 1000;
+  so.seed = 1003;
   so.photos = 12;
   so.only_photos = {0, 1, 2, 3, 4};
   const sim::Station st = sim::simulate_station(so);
@@ -143,7 +146,7 @@ TEST(Processor, OnceThreePhotosAgreeTheRestArePlacedByTheSessionsRig) {
   fs::remove_all(dir);
   fs::create_directories(dir / "photos");
   ProcessorOptions po;
-  po.workers = 1;  // in order: photo 3 comes after the rig
+  po.workers = 1;  // in order
   Processor proc(st.nominal, dir.string(), po);
   proc.plan(st.nominal.plan.pan_deg);
   for (int k = 0; k < 12; ++k) {
@@ -164,9 +167,15 @@ TEST(Processor, OnceThreePhotosAgreeTheRestArePlacedByTheSessionsRig) {
     ASSERT_EQ(photos[k].state, PhotoState::kRegistered) << "photo " << k << ": " << photos[k].note;
     by_rig += photos[k].by_rig;
   }
-  EXPECT_FALSE(photos[0].by_rig) << "the first photo has no rig to be placed by";
-  EXPECT_TRUE(photos[4].by_rig) << "three photos before it agree (station 1000)";
-  EXPECT_GE(by_rig, 1);
+  // Before the final pass: photo 1 alone (it passed alone, and there was
+  // no rig yet); photos 0 and 2, which failed alone before there was a
+  // rig, placed by it once it formed, and in the preview.
+  EXPECT_FALSE(photos[1].by_rig);
+  for (int k : {0, 2}) {
+    EXPECT_TRUE(photos[k].by_rig) << "photo " << k;
+    EXPECT_GE(photos[k].preview_latency_s, 0) << "photo " << k << " is in the preview";
+  }
+  EXPECT_GE(by_rig, 3);
 
   proc.write_final();
   wait_idle(proc, 600s);
