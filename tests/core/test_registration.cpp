@@ -49,6 +49,11 @@ class Registration : public ::testing::Test {
     ro.tsai.prior = prior;
     return ro;
   }
+  // Where the rig's nominal camera puts the photo at its pan angle.
+  static std::optional<Placement> pan_placement(const sim::Station& st, const sim::Shot& shot) {
+    return predict_placement(st.scan, shot.image.size(), st.nominal.camera.focal_px,
+                             st.nominal.mount, shot.pan_deg);
+  }
   static sim::Station* station_;
 };
 sim::Station* Registration::station_ = nullptr;
@@ -57,8 +62,7 @@ TEST_F(Registration, FindsTheTrueCameraFromThePanAngle) {
   const sim::Station& st = *station_;
   for (int k : {1, 2}) {
     const sim::Shot& shot = st.shots[k];
-    const auto place = predict_placement(st.scan, shot.image.size(), st.nominal.camera.focal_px,
-                                         st.nominal.mount, shot.pan_deg);
+    const auto place = pan_placement(st, shot);
     ASSERT_TRUE(place);
     // The paper's path alone (the pose search weighed against it is tested
     // below).
@@ -91,8 +95,7 @@ TEST_F(Registration, FindsTheTrueCameraFromThePanAngle) {
 TEST_F(Registration, APhotosRegistrationSeesOnlyTheColumnsAroundItsView) {
   const sim::Station& st = *station_;
   const sim::Shot& shot = st.shots[1];
-  const auto place = predict_placement(st.scan, shot.image.size(), st.nominal.camera.focal_px,
-                                       st.nominal.mount, shot.pan_deg);
+  const auto place = pan_placement(st, shot);
   ASSERT_TRUE(place);
   const RegistrationOptions ro = with_rig_prior(st, shot.pan_deg);
   const cv::Range window = placement_columns(st.scan, place->transform, ro.window_margin);
@@ -126,8 +129,7 @@ TEST_F(Registration, RefusesACameraTurnedFarFromWhereTheRigPointsIt) {
   // says so rather than trust either.
   const sim::Station& st = *station_;
   const sim::Shot& shot = st.shots[1];
-  const auto place = predict_placement(st.scan, shot.image.size(), st.nominal.camera.focal_px,
-                                       st.nominal.mount, shot.pan_deg);
+  const auto place = pan_placement(st, shot);
   ASSERT_TRUE(place);
   RegistrationOptions ro = with_rig_prior(st, shot.pan_deg);
   const Eigen::Matrix3d turn =
@@ -258,8 +260,7 @@ TEST_F(Registration, WeighsThePlanarAndThePoseSearchCamerasAndKeepsTheCloserFit)
   const sim::Station& st = *station_;
   for (int k : {1, 2}) {
     const sim::Shot& shot = st.shots[k];
-    const auto place = predict_placement(st.scan, shot.image.size(), st.nominal.camera.focal_px,
-                                         st.nominal.mount, shot.pan_deg);
+    const auto place = pan_placement(st, shot);
     ASSERT_TRUE(place);
     RegistrationOptions ro = with_rig_prior(st, shot.pan_deg);
     const RegistrationReport rep = register_photo(st.scan, shot.image, *place, ro);
