@@ -222,17 +222,18 @@ void Processor::register_photo_now(int index, int attempt, bool rig_only) {
     covered = covered_at_[index];
   }
   const std::string name = photo_name(index);
+  const std::string out_dir = dir_ + "/registration/" + name;
   const Scan lines_so_far = snapshot(true);
   auto photo = read_photo(p.path);
+  RegisterInputs in;
+  in.rig = rig_;
+  in.pan_deg = p.pan_deg;
   std::optional<RegistrationReport> rep;
   std::string problem;
   int version = 0;  // of the rig that placed it; 0: registered alone
   if (!photo) {
     problem = photo.error().message;
   } else {
-    RegisterInputs in;
-    in.rig = rig_;
-    in.pan_deg = p.pan_deg;
     // With a rig, the photo is placed by it (a check of its edges, a
     // fraction of a registration's time); alone only if it disagrees.
     std::optional<SessionRig> rig_now;
@@ -273,9 +274,7 @@ void Processor::register_photo_now(int index, int attempt, bool rig_only) {
     // camera.yml and report.json now; the pictures once the photo is in
     // the preview (they are most of the writing's time).
     if (rep)
-      if (auto w = write_registration(lines_so_far, *photo, in, *rep,
-                                      dir_ + "/registration/" + name, false);
-          !w)
+      if (auto w = write_registration(lines_so_far, *photo, in, *rep, out_dir, false); !w)
         problem = w.error().message;
   }
   const double register_s = since(t0);
@@ -320,12 +319,7 @@ void Processor::register_photo_now(int index, int attempt, bool rig_only) {
   }
   const double preview_s = ok ? since(t1) : 0;
   const auto blended = Clock::now();
-  if (rep && photo) {
-    RegisterInputs in;
-    in.rig = rig_;
-    in.pan_deg = p.pan_deg;
-    write_registration_pictures(lines_so_far, *photo, in, *rep, dir_ + "/registration/" + name);
-  }
+  if (rep && photo) write_registration_pictures(lines_so_far, *photo, in, *rep, out_dir);
   std::lock_guard lock(m_);
   PhotoProgress& q = photos_[size_t(index)];
   if (q.attempt != attempt) return;  // retaken meanwhile: that photo's job counts
