@@ -35,22 +35,29 @@ double max_undistorted_radius(const TsaiCamera& cam, double margin_px) {
 }
 
 // Beam angles of the grid's columns and rows, for placing directions in it.
+// The steps are measured over `from` (all columns by default): a placement
+// measured over the columns around a photo depends on nothing beyond them,
+// as the registration on its window does not (predict_placement).
 struct GridAngles {
   double az0 = 0, az_step = 0;  // column c at az0 - c * az_step (clockwise)
   double el0 = 0, el_step = 0;  // row r at el0 - r * el_step
 
   int cols = 1;
-  explicit GridAngles(const Scan& s) {
+  explicit GridAngles(const Scan& s, cv::Range from = cv::Range::all()) {
     cols = s.cols;
+    if (from == cv::Range::all()) from = cv::Range(0, s.cols);
+    from.start = std::clamp(from.start, 0, std::max(0, s.cols - 1));
+    from.end = std::clamp(from.end, from.start + 1, s.cols);
     const int mid = s.rows / 2;
-    az0 = s.azimuth_rad(mid, 0);
     double total = 0;
-    for (int c = 1; c < s.cols; ++c)
+    for (int c = from.start + 1; c < from.end; ++c)
       total += -std::remainder(double(s.azimuth_rad(mid, c)) - s.azimuth_rad(mid, c - 1),
                                2 * std::numbers::pi);
-    az_step = s.cols > 1 ? total / (s.cols - 1) : 1;
-    el0 = s.elevation_rad(0, s.cols / 2);
-    el_step = s.rows > 1 ? (el0 - s.elevation_rad(s.rows - 1, s.cols / 2)) / (s.rows - 1) : 1;
+    az_step = from.size() > 1 ? total / (from.size() - 1) : 1;
+    az0 = s.azimuth_rad(mid, from.start) + from.start * az_step;
+    const int ref = (from.start + from.end) / 2;
+    el0 = s.elevation_rad(0, ref);
+    el_step = s.rows > 1 ? (el0 - s.elevation_rad(s.rows - 1, ref)) / (s.rows - 1) : 1;
   }
   Eigen::Vector3d direction(const cv::Point2d& cell) const {
     const double az = az0 - cell.x * az_step, el = el0 - cell.y * el_step;
@@ -967,7 +974,6 @@ double median_edge_distance(const cv::Mat& refl8, const cv::Mat& other8, const c
 std::optional<Placement> predict_placement(const Scan& scan, cv::Size photo, double focal_px,
                                            const CameraMount& mount, double pan_deg) {
   if (scan.rows < 2 || scan.cols < 2 || focal_px <= 0) return std::nullopt;
-  const GridAngles grid(scan);
   const Eigen::Isometry3d pose = camera_from_laser(pan_deg, mount);
   const Eigen::Matrix3d laser_from_cam = pose.linear().transpose();
   auto ray = [&](double u, double v) {
@@ -975,12 +981,28 @@ std::optional<Placement> predict_placement(const Scan& scan, cv::Size photo, dou
                             (v - (photo.height - 1) / 2.0) / focal_px, 1);
     return Eigen::Vector3d(laser_from_cam * d);
   };
-  const cv::Point2d centre = grid.cell(ray(photo.width / 2.0, photo.height / 2.0));
-  auto cell_of = [&](double u, double v) { return grid.cell(ray(u, v), centre.x); };
-  const cv::Point2d top_l = cell_of(0, photo.height / 2.0),
-                    top_r = cell_of(photo.width, photo.height / 2.0);
-  const cv::Point2d left_t = cell_of(photo.width / 2.0, 0),
-                    left_b = cell_of(photo.width / 2.0, photo.height);
+  // Measured first over the whole grid, then over the columns the photo
+  // covers (the ends on a multiple of 16 columns, inside the registration's
+  // window: the daemon waits for that),
+  // so that the lines beyond them (the daemon has fewer than the finished
+  // scan) do not move the placement by the last bits of a mean that the
+  // registration after it would amplify.
+  cv::Point2d centre, top_l, top_r, left_t, left_b;
+  auto place_in = [&](const GridAngles& grid) {
+    centre = grid.cell(ray(photo.width / 2.0, photo.height / 2.0));
+    auto cell_of = [&](double u, double v) { return grid.cell(ray(u, v), centre.x); };
+    top_l = cell_of(0, photo.height / 2.0);
+    top_r = cell_of(photo.width, photo.height / 2.0);
+    left_t = cell_of(photo.width / 2.0, 0);
+    left_b = cell_of(photo.width / 2.0, photo.height);
+  };
+  place_in(GridAngles(scan));
+  {
+    const double lo = std::min({top_l.x, top_r.x, left_t.x, left_b.x}),
+                 hi = std::max({top_l.x, top_r.x, left_t.x, left_b.x});
+    const int a = int(std::floor(lo / 16)) * 16, b = int(std::ceil(hi / 16)) * 16;
+    place_in(GridAngles(scan, cv::Range(a, b)));
+  }
   Placement p;
   p.source = "pan";
   PlanarTransform& t = p.transform;

@@ -123,6 +123,33 @@ TEST_F(Registration, APhotosRegistrationSeesOnlyTheColumnsAroundItsView) {
   }
 }
 
+// Nor does it change where the pan angle places the photo: the daemon
+// registers on the lines so far, and the finished scan must give the same
+// placement to the last bit, since the registration after it amplifies the
+// last bits of a failing photo's start into pixels (a photo that failed
+// both ways had cameras 12 px apart). With the grid's steps measured over
+// all its columns, it did not.
+TEST_F(Registration, APhotosPlacementFromThePanAngleSeesOnlyTheColumnsAroundIt) {
+  const sim::Station& st = *station_;
+  const sim::Shot& shot = st.shots[1];
+  const auto whole = pan_placement(st, shot);
+  ASSERT_TRUE(whole);
+  const cv::Range window =
+      placement_columns(st.scan, whole->transform, RegistrationOptions{}.window_margin);
+  ASSERT_LT(window.end + 40, st.scan.cols);
+  for (int more : {0, 3, 17, 40}) {
+    const Scan lines_so_far = st.scan.columns(0, window.end + more);
+    const auto part = predict_placement(lines_so_far, shot.image.size(), st.nominal.camera.focal_px,
+                                        st.nominal.mount, shot.pan_deg);
+    ASSERT_TRUE(part);
+    const PlanarTransform &a = whole->transform, &b = part->transform;
+    EXPECT_EQ(a.rect_centre, b.rect_centre) << more << " columns beyond the window";
+    EXPECT_EQ(a.sx, b.sx);
+    EXPECT_EQ(a.sy, b.sy);
+    EXPECT_EQ(a.angle_rad, b.angle_rad);
+  }
+}
+
 TEST_F(Registration, RefusesACameraTurnedFarFromWhereTheRigPointsIt) {
   // The photo placed where it is, but the rig's mount said to point 8
   // degrees to the side: the right camera contradicts the rig, and the gate

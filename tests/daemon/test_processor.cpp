@@ -12,8 +12,12 @@
 #include <opencv2/imgcodecs.hpp>
 #include <thread>
 
+#include "core/camera_io.hpp"
+#include "core/session_rig.hpp"
 #include "daemon/processor.hpp"
+#include "daemon/session.hpp"
 #include "simulators/station.hpp"
+#include "tools/register.hpp"
 
 namespace scanrig {
 namespace {
@@ -84,6 +88,27 @@ TEST(Processor, APhotoIsRegisteredOnceTheLinesCoverItsViewAndTheMargin) {
   const PhotoProgress p0 = proc.photos()[0];
   ASSERT_TRUE(p0.state == PhotoState::kRegistered || p0.state == PhotoState::kFailed);
   EXPECT_TRUE(fs::exists(dir / "registration" / "00" / "report.json"));
+  // The daemon registered the photo as offline on the same lines, to the
+  // precision of camera.yml: its window was all there when it started,
+  // and the lines beyond it do not count.
+  std::map<uint32_t, ScanLine> lines;
+  for (int c = 0; c < st.scan.cols; ++c) lines[uint32_t(c)] = line_of(st.scan, c);
+  RegisterInputs in;
+  in.rig = st.nominal;
+  in.pan_deg = pan;
+  const Scan same_lines = scan_from_lines(lines, st.scan.rows, st.scan.cols);
+  auto offline = register_with_rig(same_lines, Photo{st.shots[0].image, {}, pan}, in);
+  ASSERT_TRUE(offline);
+  EXPECT_EQ(offline->success, p0.state == PhotoState::kRegistered) << offline->reason;
+  auto daemons = read_camera_yml((dir / "registration" / "00" / "camera.yml").string());
+  ASSERT_TRUE(daemons) << daemons.error().message;
+  ASSERT_TRUE(offline->camera && offline->exported);
+  double worst = 0;
+  for (const auto& X : points_in_view(same_lines, *offline->camera)) {
+    const auto a = daemons->camera.project(X), b = offline->exported->camera.project(X);
+    worst = std::max(worst, a && b ? (*a - *b).norm() : 1e9);
+  }
+  EXPECT_LT(worst, 0.01);
   if (p0.state == PhotoState::kRegistered) {
     ASSERT_TRUE(p0.camera.has_value());
     EXPECT_GE(p0.preview_latency_s, 0);
