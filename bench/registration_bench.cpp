@@ -161,6 +161,9 @@ int main(int argc, char** argv) {
   unsigned first_seed = 1000;  // --first-seed: stations first_seed, first_seed + 1, ...
   std::string real_dir = std::string(SCANRIG_SOURCE_DIR) + "/../shared/data/real/pjlab_manual";
   bool multibeam = false;
+  // The target is per photo on one core: OpenCV's own threads off unless
+  // asked (--threads 0: all cores). The simulator renders on all of them.
+  int threads = 1;
   for (int i = 1; i < argc; ++i) {
     const bool has_value = i + 1 < argc;
     if (!std::strcmp(argv[i], "--diagnose"))
@@ -179,6 +182,8 @@ int main(int argc, char** argv) {
       multibeam = !std::strcmp(argv[++i], "multibeam");
     else if (has_value && !std::strcmp(argv[i], "--real"))
       real_dir = argv[++i];
+    else if (has_value && !std::strcmp(argv[i], "--threads"))
+      threads = std::max(0, std::atoi(argv[++i]));
     else if (has_value && !std::strcmp(argv[i], "--ransac"))
       paper_ransac = !std::strcmp(argv[++i], "paper");
     else {
@@ -186,6 +191,7 @@ int main(int argc, char** argv) {
       return 2;
     }
   }
+  cv::setNumThreads(threads == 0 ? -1 : threads);
   std::vector<std::string> modes;
   {
     std::stringstream ss(modes_arg);
@@ -269,6 +275,7 @@ int main(int argc, char** argv) {
                            {"edge_contrast", s.contrast},
                            {"turn_from_rig_deg", s.turn_deg},
                            {"edge_fit_px", s.edge_fit},
+                           {"total_s", s.times.total_s},
                            {"candidates", s.candidates}});
       std::fprintf(stderr,
                    "station %d photo %2d %-4s: %s median %.1f px rot %.2f deg inliers %d cover "
@@ -444,9 +451,9 @@ int main(int argc, char** argv) {
       "%d x %d photos%s)\n",
       stations, photos, multibeam ? "64-beam lidar, outdoors" : "LMS-Z210", scan_size.width,
       scan_size.height, photo_size.width, photo_size.height, multibeam ? ", lens given" : "");
-  std::printf("%-7s %6s %6s %6s %7s %7s %7s %7s %7s %6s | %5s %5s %5s %5s %5s %5s %5s\n", "mode",
-              "gate", "<2px", "wrong", "med px", "med ok", "p95 px", "rot deg", "ctr m", "edge",
-              "resc", "match", "calib", "iter", "edge", "pose", "total");
+  std::printf("%-7s %6s %6s %6s %7s %7s %7s %7s %7s %6s | %5s %5s %5s %5s %5s %5s %5s %5s %5s\n",
+              "mode", "gate", "<2px", "wrong", "med px", "med ok", "p95 px", "rot deg", "ctr m",
+              "edge", "resc", "match", "calib", "iter", "edge", "pose", "total", "p95 t", "max t");
   nlohmann::json summary = nlohmann::json::object();
   for (const std::string& mode : modes) {
     const auto& v = results[mode];
@@ -475,10 +482,11 @@ int main(int argc, char** argv) {
     const double n = double(v.size());
     std::printf(
         "%-7s %5.0f%% %5.0f%% %6d %7.2f %7.2f %7.2f %7.2f %7.3f %6.2f | %5.2f %5.2f %5.2f %5.2f "
-        "%5.2f %5.2f %5.2f\n",
+        "%5.2f %5.2f %5.2f %5.2f %5.2f\n",
         mode.c_str(), 100 * ok / n, 100 * under2 / n, wrong, pct(med, 0.5), pct(med_ok, 0.5),
         pct(p95, 0.5), pct(rot, 0.5), pct(ctr, 0.5), pct(edge, 0.5), pct(tr, 0.5), pct(tm, 0.5),
-        pct(tc, 0.5), pct(ti, 0.5), pct(te, 0.5), pct(tp, 0.5), pct(tt, 0.5));
+        pct(tc, 0.5), pct(ti, 0.5), pct(te, 0.5), pct(tp, 0.5), pct(tt, 0.5), pct(tt, 0.95),
+        pct(tt, 1.0));
     summary[mode] = {{"photos", v.size()},
                      {"success_rate", ok / n},
                      {"under_2px_rate", under2 / n},
@@ -498,14 +506,19 @@ int main(int argc, char** argv) {
                        {"iterative", pct(ti, 0.5)},
                        {"edge_refinement", pct(te, 0.5)},
                        {"pose_search", pct(tp, 0.5)},
-                       {"total", pct(tt, 0.5)}}}};
+                       {"total", pct(tt, 0.5)}}},
+                     {"p95_total_s", pct(tt, 0.95)},
+                     {"max_total_s", pct(tt, 1.0)},
+                     {"opencv_threads", threads}};
   }
   std::printf(
       "(gate: passed the quality gate; <2px: median reprojection error under 2 px (the target's\n"
       " success); wrong: passed the gate but more than 5 px off. med px: per photo, the median\n"
       " reprojection error against the true camera over the scan points it sees, medians over all\n"
       " photos and over those the gate passed; p95: median of the per-photo 95th percentiles.\n"
-      " Times: median seconds per stage.)\n");
+      " Times: median seconds per stage and of the whole chain, its 95th percentile and maximum;\n"
+      " OpenCV on %d thread(s), --threads.)\n",
+      threads);
   std::printf(
       "Paper (Table 1, Pentium III 850 MHz, one photo): rescaling 7 s, matching 4 s, calibration "
       "10 s;\n"
