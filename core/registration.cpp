@@ -716,7 +716,8 @@ double edge_fit(const Scan& scan, const cv::Mat& refl8, const cv::Mat& valid,
 
 EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv::Mat& valid,
                                const cv::Mat& photo_bgr, const TsaiCamera& cam, bool refine_focal,
-                               bool refine_kappa, PhotoEdgeCache& cache) {
+                               bool refine_kappa, PhotoEdgeCache& cache,
+                               const CameraPrior* prior = nullptr, double prior_weight = 0) {
   EdgeRefinement out;
   out.camera = cam;
   const OrientedEdges oe = edges_in_view(scan, cache.reflectance(refl8), valid, photo_bgr, cam);
@@ -753,13 +754,27 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv:
   // Coarse to fine: a wide cap pulls from further, a narrow one ignores
   // edges that only one of the two images has.
   for (const double cap : {3.0 * ppc, 1.5 * ppc, 0.8 * ppc}) {
+    // The prior (RegistrationOptions::edge_prior_weight) as residuals: a
+    // centre or focal length one sigma from it costs as much as every
+    // edge's distance growing by prior_weight cells in quadrature.
+    const double pw = prior ? prior_weight * ppc * std::sqrt(double(X.size())) : 0;
+    const bool centre_prior = pw > 0 && prior->centre_laser && prior->centre_sigma_m > 0;
+    const bool focal_prior =
+        pw > 0 && refine_focal && prior->focal_px && prior->focal_sigma_rel > 0;
     auto res = [&](const Eigen::VectorXd& xx) {
       const TsaiCamera c = camera_at(xx);
-      Eigen::VectorXd r(X.size());
+      Eigen::VectorXd r(X.size() + 3 * centre_prior + focal_prior);
       for (size_t i = 0; i < X.size(); ++i) {
         const auto p = c.project(X[i]);
         r(i) = p ? edges.distance(*p, bin[i], cap) : cap;
       }
+      size_t k = X.size();
+      if (centre_prior)
+        r.segment<3>(Eigen::Index(k)) =
+            pw * (-c.R.transpose() * c.T - *prior->centre_laser) / prior->centre_sigma_m,
+        k += 3;
+      if (focal_prior)
+        r(Eigen::Index(k)) = pw * std::log(c.f / *prior->focal_px) / prior->focal_sigma_rel;
       return r;
     };
     LmOptions lo;
@@ -778,7 +793,8 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv:
 
 PoseSearch search_pose_on_edges(const Scan& scan, const cv::Mat& refl8, const cv::Mat& valid,
                                 const cv::Mat& photo_bgr, const TsaiCamera& initial,
-                                const PoseSearchOptions& o, PhotoEdgeCache& cache) {
+                                const PoseSearchOptions& o, PhotoEdgeCache& cache,
+                                const CameraPrior* prior = nullptr, double prior_weight = 0) {
   PoseSearch out;
   out.camera = initial;
   // Reflectance edges the camera may see anywhere in the searched range:
@@ -878,8 +894,8 @@ PoseSearch search_pose_on_edges(const Scan& scan, const cv::Mat& refl8, const cv
     }
   }
   const TsaiCamera found = camera_at(best_x[0], best_x[1], best_x[2], best_x[3]);
-  const EdgeRefinement fine =
-      refine_on_edges(scan, refl8, valid, photo_bgr, found, o.refine_focal, o.refine_focal, cache);
+  const EdgeRefinement fine = refine_on_edges(scan, refl8, valid, photo_bgr, found, o.refine_focal,
+                                              o.refine_focal, cache, prior, prior_weight);
   out.camera = fine.message == "ok" ? fine.camera : found;
   out.score_after_px = score(out.camera, 3 * ppc);
   out.message = "ok";
@@ -896,11 +912,12 @@ PoseSearch search_pose_on_edges(const Scan& scan, const cv::Mat& photo_bgr,
 }
 
 EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& cam,
-                               bool refine_focal) {
+                               bool refine_focal, const std::optional<CameraPrior>& prior,
+                               double prior_weight) {
   const cv::Mat refl8 = feature_image(scan), valid = feature_mask(scan);
   PhotoEdgeCache cache(photo_bgr);
-  EdgeRefinement out =
-      refine_on_edges(scan, refl8, valid, photo_bgr, cam, refine_focal, false, cache);
+  EdgeRefinement out = refine_on_edges(scan, refl8, valid, photo_bgr, cam, refine_focal, false,
+                                       cache, prior ? &*prior : nullptr, prior_weight);
   cv::Mat m0;
   const cv::Mat r0 = reproject_channel(scan, photo_bgr, cam, 2, &m0);
   out.agreement_before = edge_agreement(refl8, r0, m0 & valid);
@@ -1298,7 +1315,8 @@ void finish_from_camera(const Scan& scan, const cv::Mat& refl8, const cv::Mat& v
   if (o.edge_refinement) {
     t0 = Clock::now();
     const EdgeRefinement er =
-        refine_on_edges(scan, refl8, valid, photo_bgr, cam, !intrinsics.has_value(), false, cache);
+        refine_on_edges(scan, refl8, valid, photo_bgr, cam, !intrinsics.has_value(), false, cache,
+                        o.tsai.prior ? &*o.tsai.prior : nullptr, o.edge_prior_weight);
     auto& e = rep.edge_refinement;
     e.run = true;
     e.edges = er.edges;
@@ -1577,7 +1595,8 @@ RegistrationReport register_photo_on(const Scan& scan, const cv::Mat& photo_bgr,
     po.focal_rel = 0;
     po.refine_focal = false;
   }
-  const PoseSearch ps = search_pose_on_edges(scan, refl8, valid, photo_bgr, *rough, po, cache);
+  const PoseSearch ps = search_pose_on_edges(scan, refl8, valid, photo_bgr, *rough, po, cache,
+                                             used ? &*used : nullptr, opt.edge_prior_weight);
   rep.pose_search.run = true;
   rep.pose_search.score_before_px = ps.score_before_px;
   rep.pose_search.score_after_px = ps.score_after_px;

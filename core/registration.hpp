@@ -92,6 +92,18 @@ struct RegistrationOptions {
   // coarse: the refinement is finer than the measure).
   bool edge_refinement = true;
   double edge_refinement_tolerance = 0.05;
+  // The prior's camera centre and focal length (tsai.prior: the rig's, or
+  // what the rescaling implies) hold in the edge refinements too, with this
+  // weight (0: off): a centre or focal length one sigma from the prior
+  // costs as much as every edge's distance growing by this many cells in
+  // quadrature. Without it the refinements moved the centre freely, to a
+  // median 4.8 cm from the truth where the rig's mount is within 3 cm on
+  // each axis. Measured (registration_bench, pan mode, stations 1000-1011,
+  // 144 photos; under 2 px / under 1 px / median centre error): weight 0:
+  // 108 / 40 / 4.8 cm; 0.02: 112 / 50 / 3.2; 0.05: 115 / 58 / 2.2; 0.1:
+  // 115 / 53 / 2.1; 0.3: 111 / 41 / 2.2; 1: 79 / 19 / 2.6 (the lens's
+  // focal length, 3 % off its nominal, is then held too hard).
+  double edge_prior_weight = 0.05;
   // Beyond the paper: when the planar path's camera fails the gate and the
   // prior says where the camera looks (a pan angle and the rig's mount),
   // the rig's camera is turned by search_pose_on_edges and, if it passes
@@ -286,8 +298,11 @@ struct EdgeRefinement {
   EdgeAgreement agreement_before, agreement_after;  // at the scan's resolution
   std::string message;
 };
+// With a prior, its centre and focal length hold with `prior_weight`
+// (RegistrationOptions::edge_prior_weight).
 EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& camera,
-                               bool refine_focal);
+                               bool refine_focal, const std::optional<CameraPrior>& prior = {},
+                               double prior_weight = 0);
 // The measure register_photo picks its camera by (RegistrationReport::
 // edge_fit_px): the mean oriented edge distance, capped at two cells, in
 // photo pixels; -1 when the camera sees under 100 reflectance edges.

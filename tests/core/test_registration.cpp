@@ -192,6 +192,40 @@ TEST_F(Registration, EdgeRefinementPullsAnOffCameraBackAtThePhotosResolution) {
   }
 }
 
+// The edge refinement weighs the prior's centre against the edges: on
+// walls at about one depth the centre trades against the turn and the
+// edges alone let it wander (registration_bench, pan mode: 4.8 cm from the
+// truth at the median without the prior, 2.2 cm with it). Here, from the
+// true camera with a prior 10 cm aside (two sigmas), the laboratory's
+// edges at many depths keep the centre at the default weight; a weight
+// twenty times larger takes it most of the way to the prior; weight 0 is
+// no prior.
+TEST_F(Registration, TheEdgeRefinementWeighsThePriorsCentreAgainstTheEdges) {
+  const sim::Station& st = *station_;
+  for (int k : {1, 2}) {
+    const sim::Shot& shot = st.shots[k];
+    const TsaiCamera cam = from_opencv(shot.truth).camera;
+    const Eigen::Vector3d centre = -cam.R.transpose() * cam.T;
+    CameraPrior prior;
+    prior.centre_laser = centre + cam.R.transpose() * Eigen::Vector3d(0.1, 0, 0);
+    prior.centre_sigma_m = 0.05;
+    auto from = [&](const EdgeRefinement& e, const Eigen::Vector3d& p) {
+      return (-e.camera.R.transpose() * e.camera.T - p).norm();
+    };
+    const double w = RegistrationOptions{}.edge_prior_weight;
+    const EdgeRefinement free = refine_on_edges(st.scan, shot.image, cam, true);
+    const EdgeRefinement held = refine_on_edges(st.scan, shot.image, cam, true, prior, w);
+    const EdgeRefinement strong = refine_on_edges(st.scan, shot.image, cam, true, prior, 20 * w);
+    const EdgeRefinement none = refine_on_edges(st.scan, shot.image, cam, true, prior, 0);
+    ASSERT_EQ(held.message, "ok");
+    EXPECT_LT(from(free, centre), 0.03) << "photo " << k;
+    EXPECT_LT(from(held, centre), 0.03) << "photo " << k;
+    EXPECT_LT(median_error(st.scan, shot.truth, held.camera), 1.0) << "photo " << k;
+    EXPECT_LT(from(strong, *prior.centre_laser), 0.05) << "photo " << k;
+    EXPECT_EQ(none.camera.T, free.camera.T) << "weight 0 is no prior";
+  }
+}
+
 TEST_F(Registration, ThePoseSearchFindsTheCameraFromTheRigsNominalOne) {
   // From the rig's nominal camera, tens of pixels off: on the photo, and on
   // photo 1 under a grating of thick diagonal lines, texture with an edge
