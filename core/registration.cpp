@@ -768,13 +768,13 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv:
         const auto p = c.project(X[i]);
         r(i) = p ? edges.distance(*p, bin[i], cap) : cap;
       }
-      size_t k = X.size();
-      if (centre_prior)
-        r.segment<3>(Eigen::Index(k)) =
-            pw * (-c.R.transpose() * c.T - *prior->centre_laser) / prior->centre_sigma_m,
+      Eigen::Index k = Eigen::Index(X.size());
+      if (centre_prior) {
+        const Eigen::Vector3d off = -c.R.transpose() * c.T - *prior->centre_laser;
+        r.segment<3>(k) = pw * off / prior->centre_sigma_m;
         k += 3;
-      if (focal_prior)
-        r(Eigen::Index(k)) = pw * std::log(c.f / *prior->focal_px) / prior->focal_sigma_rel;
+      }
+      if (focal_prior) r(k) = pw * std::log(c.f / *prior->focal_px) / prior->focal_sigma_rel;
       return r;
     };
     LmOptions lo;
@@ -999,11 +999,12 @@ std::optional<Placement> predict_placement(const Scan& scan, cv::Size photo, dou
     return Eigen::Vector3d(laser_from_cam * d);
   };
   // Measured first over the whole grid, then over the columns the photo
-  // covers (the ends on a multiple of 16 columns, inside the registration's
-  // window: the daemon waits for that),
-  // so that the lines beyond them (the daemon has fewer than the finished
-  // scan) do not move the placement by the last bits of a mean that the
-  // registration after it would amplify.
+  // covers (the ends on multiples of 16 columns, inside the registration's
+  // window, which the daemon waits for), so that the lines beyond them (the
+  // daemon has fewer than the finished scan) do not move the placement by
+  // the last bits of a mean, which the registration after it would
+  // amplify. A photo with under 16 of its columns in the grid keeps the
+  // whole grid's measure.
   cv::Point2d centre, top_l, top_r, left_t, left_b;
   auto place_in = [&](const GridAngles& grid) {
     centre = grid.cell(ray(photo.width / 2.0, photo.height / 2.0));
@@ -1017,8 +1018,9 @@ std::optional<Placement> predict_placement(const Scan& scan, cv::Size photo, dou
   {
     const double lo = std::min({top_l.x, top_r.x, left_t.x, left_b.x}),
                  hi = std::max({top_l.x, top_r.x, left_t.x, left_b.x});
-    const int a = int(std::floor(lo / 16)) * 16, b = int(std::ceil(hi / 16)) * 16;
-    place_in(GridAngles(scan, cv::Range(a, b)));
+    const int a = std::max(0, int(std::floor(lo / 16)) * 16),
+              b = std::min(scan.cols, int(std::ceil(hi / 16)) * 16);
+    if (b - a >= 16) place_in(GridAngles(scan, cv::Range(a, b)));
   }
   Placement p;
   p.source = "pan";
