@@ -148,6 +148,18 @@ TEST_F(Registration, APhotosPlacementFromThePanAngleSeesOnlyTheColumnsAroundIt) 
     EXPECT_EQ(a.sy, b.sy);
     EXPECT_EQ(a.angle_rad, b.angle_rad);
   }
+  // Lines that end before a photo's columns: placed by the grid's steps
+  // over all the lines there are, as before any line reached it.
+  const sim::Shot& later = st.shots[2];
+  const auto full = pan_placement(st, later);
+  ASSERT_TRUE(full);
+  const int first = placement_columns(st.scan, full->transform, 0).start;
+  ASSERT_GT(first, 40);
+  const auto early = predict_placement(st.scan.columns(0, first - 20), later.image.size(),
+                                       st.nominal.camera.focal_px, st.nominal.mount, later.pan_deg);
+  ASSERT_TRUE(early);
+  EXPECT_NEAR(early->transform.sx, full->transform.sx, 0.01 * full->transform.sx);
+  EXPECT_NEAR(early->transform.rect_centre.x, full->transform.rect_centre.x, 0.5);
 }
 
 TEST_F(Registration, RefusesACameraTurnedFarFromWhereTheRigPointsIt) {
