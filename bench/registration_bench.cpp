@@ -164,6 +164,7 @@ int main(int argc, char** argv) {
   // The target is per photo on one core: OpenCV's own threads off unless
   // asked (--threads 0: all cores). The simulator renders on all of them.
   int threads = 1;
+  double edge_prior_weight = RegistrationOptions{}.edge_prior_weight;  // --edge-prior-weight W
   for (int i = 1; i < argc; ++i) {
     const bool has_value = i + 1 < argc;
     if (!std::strcmp(argv[i], "--diagnose"))
@@ -182,6 +183,8 @@ int main(int argc, char** argv) {
       multibeam = !std::strcmp(argv[++i], "multibeam");
     else if (has_value && !std::strcmp(argv[i], "--real"))
       real_dir = argv[++i];
+    else if (has_value && !std::strcmp(argv[i], "--edge-prior-weight"))
+      edge_prior_weight = std::max(0.0, std::atof(argv[++i]));
     else if (has_value && !std::strcmp(argv[i], "--threads"))
       threads = std::max(0, std::atoi(argv[++i]));
     else if (has_value && !std::strcmp(argv[i], "--ransac"))
@@ -292,6 +295,7 @@ int main(int argc, char** argv) {
       for (const std::string& mode : run_modes) {
         std::optional<Placement> place;
         RegistrationOptions ro;
+        ro.edge_prior_weight = edge_prior_weight;
         if (paper_ransac) {
           ro.ransac.adaptive = false;
           ro.ransac.min_trials = 5;
