@@ -753,14 +753,13 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv:
   out.mean_before_px = cost_of(cam, 2 * ppc);
   // Coarse to fine: a wide cap pulls from further, a narrow one ignores
   // edges that only one of the two images has.
+  // The prior (RegistrationOptions::edge_prior_weight) as residuals: a
+  // centre or focal length one sigma from it costs as much as every edge's
+  // distance growing by prior_weight cells in quadrature.
+  const double pw = prior ? prior_weight * ppc * std::sqrt(double(X.size())) : 0;
+  const bool centre_prior = pw > 0 && prior->centre_laser && prior->centre_sigma_m > 0;
+  const bool focal_prior = pw > 0 && refine_focal && prior->focal_px && prior->focal_sigma_rel > 0;
   for (const double cap : {3.0 * ppc, 1.5 * ppc, 0.8 * ppc}) {
-    // The prior (RegistrationOptions::edge_prior_weight) as residuals: a
-    // centre or focal length one sigma from it costs as much as every
-    // edge's distance growing by prior_weight cells in quadrature.
-    const double pw = prior ? prior_weight * ppc * std::sqrt(double(X.size())) : 0;
-    const bool centre_prior = pw > 0 && prior->centre_laser && prior->centre_sigma_m > 0;
-    const bool focal_prior =
-        pw > 0 && refine_focal && prior->focal_px && prior->focal_sigma_rel > 0;
     auto res = [&](const Eigen::VectorXd& xx) {
       const TsaiCamera c = camera_at(xx);
       Eigen::VectorXd r(X.size() + 3 * centre_prior + focal_prior);

@@ -49,10 +49,15 @@ class Registration : public ::testing::Test {
     ro.tsai.prior = prior;
     return ro;
   }
-  // Where the rig's nominal camera puts the photo at its pan angle.
+  // Where the rig's nominal camera puts the photo at its pan angle, in the
+  // station's scan or in another grid of its lines.
   static std::optional<Placement> pan_placement(const sim::Station& st, const sim::Shot& shot) {
-    return predict_placement(st.scan, shot.image.size(), st.nominal.camera.focal_px,
-                             st.nominal.mount, shot.pan_deg);
+    return pan_placement(st, shot, st.scan);
+  }
+  static std::optional<Placement> pan_placement(const sim::Station& st, const sim::Shot& shot,
+                                                const Scan& scan) {
+    return predict_placement(scan, shot.image.size(), st.nominal.camera.focal_px, st.nominal.mount,
+                             shot.pan_deg);
   }
   static sim::Station* station_;
 };
@@ -138,9 +143,7 @@ TEST_F(Registration, APhotosPlacementFromThePanAngleSeesOnlyTheColumnsAroundIt) 
       placement_columns(st.scan, whole->transform, RegistrationOptions{}.window_margin);
   ASSERT_LT(window.end + 40, st.scan.cols);
   for (int more : {0, 3, 17, 40}) {
-    const Scan lines_so_far = st.scan.columns(0, window.end + more);
-    const auto part = predict_placement(lines_so_far, shot.image.size(), st.nominal.camera.focal_px,
-                                        st.nominal.mount, shot.pan_deg);
+    const auto part = pan_placement(st, shot, st.scan.columns(0, window.end + more));
     ASSERT_TRUE(part);
     const PlanarTransform &a = whole->transform, &b = part->transform;
     EXPECT_EQ(a.rect_centre, b.rect_centre) << more << " columns beyond the window";
@@ -155,8 +158,7 @@ TEST_F(Registration, APhotosPlacementFromThePanAngleSeesOnlyTheColumnsAroundIt) 
   ASSERT_TRUE(full);
   const int first = placement_columns(st.scan, full->transform, 0).start;
   ASSERT_GT(first, 40);
-  const auto early = predict_placement(st.scan.columns(0, first - 20), later.image.size(),
-                                       st.nominal.camera.focal_px, st.nominal.mount, later.pan_deg);
+  const auto early = pan_placement(st, later, st.scan.columns(0, first - 20));
   ASSERT_TRUE(early);
   EXPECT_NEAR(early->transform.sx, full->transform.sx, 0.01 * full->transform.sx);
   EXPECT_NEAR(early->transform.rect_centre.x, full->transform.rect_centre.x, 0.5);

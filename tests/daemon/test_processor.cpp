@@ -71,9 +71,11 @@ TEST(Processor, APhotoIsRegisteredOnceTheLinesCoverItsViewAndTheMargin) {
   const double view =
       std::atan(st.nominal.camera.width / 2.0 / st.nominal.camera.focal_px) * 180 / M_PI;
   const double half = view * (1 + 2 * RegistrationOptions{}.window_margin);
+  std::map<uint32_t, ScanLine> lines;  // also for the offline registration below
+  for (int c = 0; c < st.scan.cols; ++c) lines[uint32_t(c)] = line_of(st.scan, c);
   int first_registering = -1;
   for (int c = 0; c < st.scan.cols; ++c) {
-    const ScanLine l = line_of(st.scan, c);
+    const ScanLine& l = lines[uint32_t(c)];
     proc.add_line(l);
     const PhotoState s = proc.photos()[0].state;
     if (s != PhotoState::kTaken && first_registering < 0) first_registering = c;
@@ -82,7 +84,7 @@ TEST(Processor, APhotoIsRegisteredOnceTheLinesCoverItsViewAndTheMargin) {
     }
   }
   ASSERT_GE(first_registering, 0) << "never registered";
-  EXPECT_GE(line_of(st.scan, first_registering).frame_angle_deg, pan + half + po.margin_deg);
+  EXPECT_GE(lines[uint32_t(first_registering)].frame_angle_deg, pan + half + po.margin_deg);
   proc.scan_complete();
   wait_idle(proc);
   const PhotoProgress p0 = proc.photos()[0];
@@ -91,8 +93,6 @@ TEST(Processor, APhotoIsRegisteredOnceTheLinesCoverItsViewAndTheMargin) {
   // The daemon registered the photo as offline on the same lines, to the
   // precision of camera.yml: its window was all there when it started,
   // and the lines beyond it do not count.
-  std::map<uint32_t, ScanLine> lines;
-  for (int c = 0; c < st.scan.cols; ++c) lines[uint32_t(c)] = line_of(st.scan, c);
   RegisterInputs in;
   in.rig = st.nominal;
   in.pan_deg = pan;
