@@ -1585,7 +1585,9 @@ RegistrationReport register_photo_on(const Scan& scan, const cv::Mat& photo_bgr,
         edge_fit(scan, cache.feature(scan), cache.valid(scan), photo_bgr, *rep.camera, cache);
     rep.times.total_s = since(t_all);
   }
-  const bool compare = opt.pose_search_compare && opt.tsai.prior && opt.tsai.prior->rotation;
+  // The rotation may be the rig's or the one the rescaling implies (a
+  // rectangle, a place found in the panorama).
+  const bool compare = opt.pose_search_compare && used && used->rotation;
   if (rep.success ? !compare : !opt.pose_search_fallback) return rep;
   const auto rough = rough_camera(used, photo_bgr.size(), intrinsics);
   if (!rough) return rep;

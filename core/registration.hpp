@@ -115,7 +115,10 @@ struct RegistrationOptions {
   // whose reflectance edges fit the photo's edges closer is kept. Measured
   // (registration_bench, pan mode, stations 1000-1029, 360 photos): the
   // planar camera was under 2 px on 156, the pose search's on 227, the one
-  // kept on 238 (either of the two on 248).
+  // kept on 238 (either of the two on 248). The rotation may also be the
+  // one the rescaling implies (a rectangle, a place found in the panorama):
+  // rect mode, stations 1000-1005, 72 photos: 38 under 2 px and 16 under
+  // 1 px with the search as a fallback only, 42 and 25 weighed.
   bool pose_search_compare = true;
   PoseSearchOptions pose_search;
   double gate_median_edge_px =

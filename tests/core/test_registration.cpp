@@ -371,6 +371,47 @@ TEST_F(Registration, WeighsThePlanarAndThePoseSearchCamerasAndKeepsTheCloserFit)
   }
 }
 
+// With a rectangle the rig gives no rotation, but the rescaling implies one
+// (where the photo's centre and x axis lie in the panorama): the pose
+// search turns that camera and is weighed against the planar one as with a
+// pan angle, not only when the planar camera fails.
+TEST_F(Registration, WithARectangleThePoseSearchIsWeighedToo) {
+  const sim::Station& st = *station_;
+  int planar_passed = 0;
+  for (int k : {1, 2}) {
+    const sim::Shot& shot = st.shots[k];
+    // The rectangle a user would draw: the photo's footprint in the grid.
+    std::vector<cv::Point2f> seen;
+    const double rmax = shot.truth.max_ideal_radius();
+    for (int r = 0; r < st.scan.rows; r += 2)
+      for (int c = 0; c < st.scan.cols; c += 2) {
+        if (!st.scan.valid(r, c)) continue;
+        const cv::Vec3f v = st.scan.xyz_m(r, c);
+        const auto p = shot.truth.project_in_view({v[0], v[1], v[2]}, rmax);
+        if (p && p->x() >= 0 && p->y() >= 0 && p->x() < shot.truth.width &&
+            p->y() < shot.truth.height)
+          seen.emplace_back(float(c), float(r));
+      }
+    const Placement place{PlanarTransform::from_rect(cv::boundingRect(seen), shot.image.size(), 0),
+                          "rect"};
+    RegistrationOptions ro;
+    CameraPrior prior;  // the lens and that the camera rides on the head
+    prior.focal_px = st.nominal.camera.focal_px;
+    prior.centre_laser = Eigen::Vector3d::Zero();
+    prior.centre_sigma_m = st.nominal.mount.offset_m.norm();
+    ro.tsai.prior = prior;
+    const RegistrationReport rep = register_photo(st.scan, shot.image, place, ro);
+    EXPECT_TRUE(rep.pose_search.run) << "photo " << k;
+    ASSERT_EQ(rep.candidates.size(), 2u) << "photo " << k;
+    planar_passed += rep.candidates[0].success;
+    EXPECT_LT(rep.turn_from_rig_deg, 0) << "no rig rotation to measure against";
+    ASSERT_TRUE(rep.camera);
+    EXPECT_TRUE(rep.success) << rep.reason;
+    EXPECT_LT(median_error(st.scan, shot.truth, *rep.camera), 2.0) << "photo " << k;
+  }
+  EXPECT_GT(planar_passed, 0) << "the comparison is tested only where the planar camera passed";
+}
+
 TEST_F(Registration, APhotoOverTheFramesGapIsPlacedBesideItsCentre) {
   // A 333-degree frame: the last photo of the plan reaches past the last
   // column into the unscanned gap. Its far edge must stay to the right of
