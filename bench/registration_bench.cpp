@@ -6,7 +6,9 @@
 // Usage: registration_bench [--stations N] [--photos K] [--modes rect,pan,none,session]
 //                           [--ransac ours|paper] [--json FILE] [--diagnose]
 //                           [--first-seed S] [--real DIR|none]
-//                           [--scanner lms-z210|multibeam]
+//                           [--scanner lms-z210|multibeam] [--threads N]
+//                           [--edge-prior-weight W] [--iterations N]
+// --iterations: section 5's rounds at most (RegistrationOptions::max_iterations).
 // --scanner multibeam: a 64-row spinning lidar over outdoor scenes with its
 // rig's camera and the lens given (--intrinsics), as its own table.
 // --real: a real frame (scan.ptx, image.png, gt.json) registered with its
@@ -165,6 +167,7 @@ int main(int argc, char** argv) {
   // asked (--threads 0: all cores). The simulator renders on all of them.
   int threads = 1;
   double edge_prior_weight = RegistrationOptions{}.edge_prior_weight;  // --edge-prior-weight W
+  int max_iterations = RegistrationOptions{}.max_iterations;           // --iterations N
   for (int i = 1; i < argc; ++i) {
     const bool has_value = i + 1 < argc;
     if (!std::strcmp(argv[i], "--diagnose"))
@@ -185,6 +188,8 @@ int main(int argc, char** argv) {
       real_dir = argv[++i];
     else if (has_value && !std::strcmp(argv[i], "--edge-prior-weight"))
       edge_prior_weight = std::max(0.0, std::atof(argv[++i]));
+    else if (has_value && !std::strcmp(argv[i], "--iterations"))
+      max_iterations = std::max(0, std::atoi(argv[++i]));
     else if (has_value && !std::strcmp(argv[i], "--threads"))
       threads = std::max(0, std::atoi(argv[++i]));
     else if (has_value && !std::strcmp(argv[i], "--ransac"))
@@ -279,6 +284,13 @@ int main(int argc, char** argv) {
                            {"turn_from_rig_deg", s.turn_deg},
                            {"edge_fit_px", s.edge_fit},
                            {"total_s", s.times.total_s},
+                           {"stage_s",
+                            {{"rescale", s.times.rescale_s},
+                             {"matching", s.times.matching_s},
+                             {"calibration", s.times.calibration_s},
+                             {"iterative", s.times.iterative_s},
+                             {"edge_refine", s.times.edge_refine_s},
+                             {"pose_search", s.times.pose_search_s}}},
                            {"candidates", s.candidates}});
       std::fprintf(stderr,
                    "station %d photo %2d %-4s: %s median %.1f px rot %.2f deg inliers %d cover "
@@ -296,6 +308,7 @@ int main(int argc, char** argv) {
         std::optional<Placement> place;
         RegistrationOptions ro;
         ro.edge_prior_weight = edge_prior_weight;
+        ro.max_iterations = max_iterations;
         if (paper_ransac) {
           ro.ransac.adaptive = false;
           ro.ransac.min_trials = 5;
