@@ -77,7 +77,7 @@ struct RegistrationOptions {
   bool assume_camera_on_scanner = true;
   double default_centre_sigma_m = 0.5;
   double rescaled_focal_sigma_rel = 0.2;
-  int max_iterations = 2;  // section 5 rounds at most (docs/registration.md, step 5)
+  int max_iterations = 3;  // section 5 rounds at most (docs/registration.md, step 5)
   // Beyond the paper: register_photo works on the scan's columns the
   // placement covers, widened by this fraction of their width on each side
   // (negative: the whole scan). The edge thresholds come from the images'
