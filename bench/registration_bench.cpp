@@ -76,17 +76,7 @@ void score(const Scan& scan, const OpenCvCamera& truth, const Camera& est, Sampl
 // The rectangle a user would draw: the bounding box of the photo's true
 // footprint in the reflectance image, off by a few percent.
 cv::Rect2d user_rect(const Scan& scan, const OpenCvCamera& truth, std::mt19937& g) {
-  std::vector<cv::Point2f> pts;
-  const double rmax = truth.max_ideal_radius();
-  for (int r = 0; r < scan.rows; r += 2)
-    for (int c = 0; c < scan.cols; c += 2) {
-      if (!scan.valid(r, c)) continue;
-      const cv::Vec3f v = scan.xyz_m(r, c);
-      const auto p = truth.project_in_view({v[0], v[1], v[2]}, rmax);
-      if (p && p->x() >= 0 && p->y() >= 0 && p->x() < truth.width && p->y() < truth.height)
-        pts.emplace_back(float(c), float(r));
-    }
-  cv::Rect2d b = cv::boundingRect(pts);
+  cv::Rect2d b = sim::footprint_in_grid(scan, truth);
   std::normal_distribution<double> N(0, 0.03);
   b.x += N(g) * b.width;
   b.y += N(g) * b.height;

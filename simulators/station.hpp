@@ -138,4 +138,9 @@ std::vector<double> reprojection_errors(const Scan& scan, const OpenCvCamera& tr
 double median_error_px(const Scan& scan, const OpenCvCamera& truth, const OpenCvCamera& estimate,
                        int step = 4);
 
+// The photo's footprint in the scan grid: the bounding box of the cells
+// (every `step`th each way) whose points the true camera sees inside its
+// photo; the rectangle a user would draw for `scanrig register --rect`.
+cv::Rect footprint_in_grid(const Scan& scan, const OpenCvCamera& truth, int step = 2);
+
 }  // namespace scanrig::sim

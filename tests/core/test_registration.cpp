@@ -381,18 +381,8 @@ TEST_F(Registration, WithARectangleThePoseSearchIsWeighedToo) {
   for (int k : {1, 2}) {
     const sim::Shot& shot = st.shots[k];
     // The rectangle a user would draw: the photo's footprint in the grid.
-    std::vector<cv::Point2f> seen;
-    const double rmax = shot.truth.max_ideal_radius();
-    for (int r = 0; r < st.scan.rows; r += 2)
-      for (int c = 0; c < st.scan.cols; c += 2) {
-        if (!st.scan.valid(r, c)) continue;
-        const cv::Vec3f v = st.scan.xyz_m(r, c);
-        const auto p = shot.truth.project_in_view({v[0], v[1], v[2]}, rmax);
-        if (p && p->x() >= 0 && p->y() >= 0 && p->x() < shot.truth.width &&
-            p->y() < shot.truth.height)
-          seen.emplace_back(float(c), float(r));
-      }
-    const Placement place{PlanarTransform::from_rect(cv::boundingRect(seen), shot.image.size(), 0),
+    const Placement place{PlanarTransform::from_rect(sim::footprint_in_grid(st.scan, shot.truth),
+                                                     shot.image.size(), 0),
                           "rect"};
     RegistrationOptions ro;
     CameraPrior prior;  // the lens and that the camera rides on the head
