@@ -339,16 +339,8 @@ Result<void> write_station(const Station& st, const std::string& dir) {
 
 cv::Rect footprint_in_grid(const Scan& scan, const OpenCvCamera& truth, int step) {
   std::vector<cv::Point> seen;
-  const double rmax = truth.max_ideal_radius();
-  step = std::max(1, step);
-  for (int r = 0; r < scan.rows; r += step)
-    for (int c = 0; c < scan.cols; c += step) {
-      if (!scan.valid(r, c)) continue;
-      const cv::Vec3f v = scan.xyz_m(r, c);
-      const auto p = truth.project_in_view({v[0], v[1], v[2]}, rmax);
-      if (p && p->x() >= 0 && p->y() >= 0 && p->x() < truth.width && p->y() < truth.height)
-        seen.emplace_back(c, r);
-    }
+  for_each_cell_seen(scan, truth, step,
+                     [&](int r, int c, const auto&, const auto&) { seen.emplace_back(c, r); });
   return seen.empty() ? cv::Rect() : cv::boundingRect(seen);
 }
 

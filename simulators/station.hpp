@@ -110,15 +110,11 @@ RigTruth draw_rig_truth(const RigConfig& nominal, std::mt19937& gen);
 Station simulate_station(const StationOptions& options);
 Result<void> write_station(const Station& station, const std::string& dir);
 
-// How far an estimated camera (TsaiCamera or OpenCvCamera) is from the true
-// one: the distance, in photo pixels, between their projections of each
-// scan point the true camera sees inside its photo (every `step`th cell each
-// way; only what the lens really sees, no ghosts of its polynomial), 1e6
-// where the estimate cannot project it.
-template <class Camera>
-std::vector<double> reprojection_errors(const Scan& scan, const OpenCvCamera& truth,
-                                        const Camera& estimate, int step) {
-  std::vector<double> e;
+// Each scan cell (every `step`th each way) whose point the true camera sees
+// inside its photo (only what the lens really sees, no ghosts of its
+// polynomial): fn(row, column, point, its pixel in the true photo).
+template <class Fn>
+void for_each_cell_seen(const Scan& scan, const OpenCvCamera& truth, int step, Fn&& fn) {
   const double rmax = truth.max_ideal_radius();
   step = std::max(1, step);
   for (int r = 0; r < scan.rows; r += step)
@@ -129,9 +125,23 @@ std::vector<double> reprojection_errors(const Scan& scan, const OpenCvCamera& tr
       const auto pt = truth.project_in_view(X, rmax);
       if (!pt || pt->x() < 0 || pt->y() < 0 || pt->x() >= truth.width || pt->y() >= truth.height)
         continue;
-      const auto pe = estimate.project(X);
-      e.push_back(pe ? (*pe - *pt).norm() : 1e6);
+      fn(r, c, X, *pt);
     }
+}
+
+// How far an estimated camera (TsaiCamera or OpenCvCamera) is from the true
+// one: the distance, in photo pixels, between their projections of each
+// scan point the true camera sees (for_each_cell_seen), 1e6 where the
+// estimate cannot project it.
+template <class Camera>
+std::vector<double> reprojection_errors(const Scan& scan, const OpenCvCamera& truth,
+                                        const Camera& estimate, int step) {
+  std::vector<double> e;
+  for_each_cell_seen(scan, truth, step,
+                     [&](int, int, const Eigen::Vector3d& X, const Eigen::Vector2d& pt) {
+                       const auto pe = estimate.project(X);
+                       e.push_back(pe ? (*pe - pt).norm() : 1e6);
+                     });
   return e;
 }
 // Their median (the tests' measure); 1e9 when the true camera sees none.
