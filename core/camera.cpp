@@ -98,6 +98,46 @@ std::optional<Eigen::Vector2d> TsaiCamera::project(const Eigen::Vector3d& x_lase
   return Eigen::Vector2d(sx * xu * s + cx, yu * s + cy);
 }
 
+std::optional<TsaiCamera::Projection> TsaiCamera::project_camera_point(
+    const Eigen::Vector3d& xc) const {
+  if (xc.z() <= 1e-9) return std::nullopt;
+  const double iz = 1 / xc.z();
+  const Eigen::Vector2d u(f * xc.x() * iz, f * xc.y() * iz);  // undistorted sensor
+  const double ru = u.norm();
+  const auto rd = distorted_radius(ru);
+  if (!rd) return std::nullopt;
+  // q = u rd / ru, the distorted sensor point; pixels (sx q.x + cx, q.y + cy).
+  Eigen::Matrix2d dq_du = Eigen::Matrix2d::Identity();
+  Eigen::Vector2d dq_dk = Eigen::Vector2d::Zero();
+  double s = 1;
+  if (ru > 1e-12) {
+    s = *rd / ru;
+    // rd (1 + kappa1 rd^2) = ru: drd/dru = 1 / g', drd/dkappa1 = -rd^3 / g'.
+    const double g1 = 1 + 3 * kappa1 * *rd * *rd;
+    dq_du = s * Eigen::Matrix2d::Identity() + (1 / g1 - s) / (ru * ru) * u * u.transpose();
+    dq_dk = u / ru * (-*rd * *rd * *rd / g1);
+  }
+  Eigen::Matrix<double, 2, 3> du_dxc;
+  du_dxc << f * iz, 0, -u.x() * iz, 0, f * iz, -u.y() * iz;
+  Projection p;
+  p.px = Eigen::Vector2d(sx * u.x() * s + cx, u.y() * s + cy);
+  Eigen::Matrix2d dpx_du = dq_du;
+  dpx_du.row(0) *= sx;
+  p.d_xc = dpx_du * du_dxc;
+  p.d_log_f = dpx_du * u;
+  p.d_kappa1 = Eigen::Vector2d(sx * dq_dk.x(), dq_dk.y());
+  return p;
+}
+
+Eigen::Matrix3d so3_left_jacobian(const Eigen::Vector3d& w) {
+  const double a = w.norm();
+  Eigen::Matrix3d W;
+  W << 0, -w.z(), w.y(), w.z(), 0, -w.x(), -w.y(), w.x(), 0;
+  if (a < 1e-8) return Eigen::Matrix3d::Identity() + 0.5 * W + W * W / 6;
+  return Eigen::Matrix3d::Identity() + (1 - std::cos(a)) / (a * a) * W +
+         (a - std::sin(a)) / (a * a * a) * W * W;
+}
+
 Eigen::Vector2d TsaiCamera::undistorted_sensor(const Eigen::Vector2d& px) const {
   const double xd = (px.x() - cx) / sx, yd = px.y() - cy;
   const double k = 1 + kappa1 * (xd * xd + yd * yd);

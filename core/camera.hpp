@@ -57,9 +57,24 @@ struct TsaiCamera {
   // the cubic (no real image point), which happens only for kappa1 < 0.
   std::optional<double> distorted_radius(double ru) const;
   std::optional<Eigen::Vector2d> project(const Eigen::Vector3d& x_laser) const;
+  // project() of a point already in the camera frame (R x + T), with the
+  // pixel's derivatives: by that point, by log f and by kappa1. For
+  // Gauss-Newton over many points, where a numeric Jacobian would project
+  // each point once per parameter.
+  struct Projection {
+    Eigen::Vector2d px;
+    Eigen::Matrix<double, 2, 3> d_xc;
+    Eigen::Vector2d d_log_f, d_kappa1;
+  };
+  std::optional<Projection> project_camera_point(const Eigen::Vector3d& xc) const;
   // Pixel -> undistorted sensor coordinates (closed form in Tsai's model).
   Eigen::Vector2d undistorted_sensor(const Eigen::Vector2d& px) const;
 };
+
+// SO(3)'s left Jacobian: exp(w + dw) = exp(J_l(w) dw) exp(w) to first order.
+// A point u = exp(w) R0 X moves by -[u]x J_l(w) dw, for the refinements that
+// turn a camera by exp(w) from where they started.
+Eigen::Matrix3d so3_left_jacobian(const Eigen::Vector3d& w);
 
 struct OpenCvExport {
   OpenCvCamera camera;

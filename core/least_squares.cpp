@@ -6,20 +6,34 @@ namespace scanrig {
 
 LmSummary levenberg_marquardt(const ResidualFn& residuals, Eigen::VectorXd& x,
                               const LmOptions& opt) {
+  auto numeric = [&](const Eigen::VectorXd& at, const Eigen::VectorXd& r, Eigen::MatrixXd& J) {
+    J.resize(r.size(), at.size());
+    forward_differences(residuals, at, r, J, 0, opt.step_scale);
+  };
+  return levenberg_marquardt(residuals, numeric, x, opt);
+}
+
+void forward_differences(const ResidualFn& fn, const Eigen::VectorXd& x, const Eigen::VectorXd& fx,
+                         Eigen::MatrixXd& J, Eigen::Index first_row, double step_scale) {
+  if (fx.size() == 0) return;
+  for (Eigen::Index j = 0; j < x.size(); ++j) {
+    const double h = step_scale * std::max(1.0, std::abs(x(j)));
+    Eigen::VectorXd xp = x;
+    xp(j) += h;
+    J.block(first_row, j, fx.size(), 1) = (fn(xp) - fx) / h;
+  }
+}
+
+LmSummary levenberg_marquardt(const ResidualFn& residuals, const JacobianFn& jacobian,
+                              Eigen::VectorXd& x, const LmOptions& opt) {
   LmSummary s;
   Eigen::VectorXd r = residuals(x);
+  Eigen::MatrixXd J;
   double cost = 0.5 * r.squaredNorm();
   s.initial_cost = cost;
   double lambda = opt.initial_lambda;
-  const int n = static_cast<int>(x.size());
-  Eigen::MatrixXd J(r.size(), n);
   for (s.iterations = 0; s.iterations < opt.max_iterations; ++s.iterations) {
-    for (int j = 0; j < n; ++j) {
-      const double h = opt.step_scale * std::max(1.0, std::abs(x(j)));
-      Eigen::VectorXd xp = x;
-      xp(j) += h;
-      J.col(j) = (residuals(xp) - r) / h;
-    }
+    jacobian(x, r, J);
     const Eigen::MatrixXd A = J.transpose() * J;
     const Eigen::VectorXd g = J.transpose() * r;
     bool improved = false;

@@ -113,6 +113,15 @@ double bilinear(const cv::Mat& m, double x, double y) {
          fy * ((1 - fx) * m.at<float>(y0 + 1, x0) + fx * m.at<float>(y0 + 1, x0 + 1));
 }
 
+// The derivatives of bilinear(m, x, y) by x and by y.
+Eigen::Vector2d bilinear_gradient(const cv::Mat& m, double x, double y) {
+  const int x0 = int(std::floor(x)), y0 = int(std::floor(y));
+  const double fx = x - x0, fy = y - y0;
+  const double m00 = m.at<float>(y0, x0), m01 = m.at<float>(y0, x0 + 1),
+               m10 = m.at<float>(y0 + 1, x0), m11 = m.at<float>(y0 + 1, x0 + 1);
+  return {(1 - fy) * (m01 - m00) + fy * (m11 - m10), (1 - fx) * (m10 - m00) + fx * (m11 - m01)};
+}
+
 // Gradient magnitude scaled by its 95th percentile inside the mask, clamped to 1.
 cv::Mat gradient_image(const cv::Mat& img8, const cv::Mat& mask) {
   cv::Mat gx, gy, mag;
@@ -596,6 +605,14 @@ struct OrientedPhotoEdgeMap {
     if (!(x >= 0 && y >= 0 && x < d.cols - 1 && y < d.rows - 1)) return cap;
     return std::min(bilinear(d, x, y) / scale, cap);
   }
+  // The derivatives of distance() by the pixel: zero where it is the cap.
+  Eigen::Vector2d distance_gradient(const Eigen::Vector2d& photo_px, int bin, double cap) const {
+    const double x = photo_px.x() * scale, y = photo_px.y() * scale;
+    const cv::Mat& d = dist[bin];
+    if (!(x >= 0 && y >= 0 && x < d.cols - 1 && y < d.rows - 1) || bilinear(d, x, y) / scale >= cap)
+      return Eigen::Vector2d::Zero();
+    return bilinear_gradient(d, x, y);  // the map's scale cancels
+  }
 };
 
 // One registration's edge maps, built on first use and shared by every
@@ -759,27 +776,56 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv:
   const double pw = prior ? prior_weight * ppc * std::sqrt(double(X.size())) : 0;
   const bool centre_prior = pw > 0 && prior->centre_laser && prior->centre_sigma_m > 0;
   const bool focal_prior = pw > 0 && refine_focal && prior->focal_px && prior->focal_sigma_rel > 0;
+  const Eigen::Index n_prior = 3 * centre_prior + focal_prior;
+  auto prior_residuals = [&](const TsaiCamera& c) {
+    Eigen::VectorXd r(n_prior);
+    Eigen::Index k = 0;
+    if (centre_prior) {
+      const Eigen::Vector3d off = -c.R.transpose() * c.T - *prior->centre_laser;
+      r.segment<3>(k) = pw * off / prior->centre_sigma_m;
+      k += 3;
+    }
+    if (focal_prior) r(k) = pw * std::log(c.f / *prior->focal_px) / prior->focal_sigma_rel;
+    return r;
+  };
+  const Eigen::Index n_edges = Eigen::Index(X.size());
   for (const double cap : {3.0 * ppc, 1.5 * ppc, 0.8 * ppc}) {
     auto res = [&](const Eigen::VectorXd& xx) {
       const TsaiCamera c = camera_at(xx);
-      Eigen::VectorXd r(X.size() + 3 * centre_prior + focal_prior);
+      Eigen::VectorXd r(n_edges + n_prior);
       for (size_t i = 0; i < X.size(); ++i) {
         const auto p = c.project(X[i]);
         r(i) = p ? edges.distance(*p, bin[i], cap) : cap;
       }
-      Eigen::Index k = Eigen::Index(X.size());
-      if (centre_prior) {
-        const Eigen::Vector3d off = -c.R.transpose() * c.T - *prior->centre_laser;
-        r.segment<3>(k) = pw * off / prior->centre_sigma_m;
-        k += 3;
-      }
-      if (focal_prior) r(k) = pw * std::log(c.f / *prior->focal_px) / prior->focal_sigma_rel;
+      r.tail(n_prior) = prior_residuals(c);
       return r;
+    };
+    // The edge rows analytically (a distance's gradient in the photo times
+    // the projection's derivatives), the prior's few rows by differences.
+    auto jac = [&](const Eigen::VectorXd& xx, const Eigen::VectorXd& r, Eigen::MatrixXd& J) {
+      const TsaiCamera c = camera_at(xx);
+      J.setZero(r.size(), xx.size());
+      const Eigen::Matrix3d Jl = so3_left_jacobian(xx.head<3>());  // the rotation is exp(w) R0
+      for (Eigen::Index i = 0; i < n_edges; ++i) {
+        const Eigen::Vector3d u = c.R * X[i];
+        const auto p = c.project_camera_point(u + c.T);
+        if (!p) continue;
+        const Eigen::Vector2d grad = edges.distance_gradient(p->px, bin[i], cap);
+        if (grad.isZero()) continue;
+        const Eigen::Vector3d d_xc = p->d_xc.transpose() * grad;
+        J.block<1, 3>(i, 0) = u.cross(d_xc).transpose() * Jl;
+        J.block<1, 3>(i, 3) = d_xc.transpose();
+        Eigen::Index k = 6;
+        if (refine_focal) J(i, k++) = grad.dot(p->d_log_f);
+        if (refine_kappa) J(i, k) = grad.dot(p->d_kappa1) / r2;
+      }
+      forward_differences([&](const Eigen::VectorXd& v) { return prior_residuals(camera_at(v)); },
+                          xx, r.tail(n_prior), J, n_edges);
     };
     LmOptions lo;
     lo.max_iterations = 30;
     lo.relative_tolerance = 1e-6;
-    levenberg_marquardt(res, x, lo);
+    levenberg_marquardt(res, jac, x, lo);
   }
   out.camera = camera_at(x);
   out.mean_after_px = cost_of(out.camera, 2 * ppc);

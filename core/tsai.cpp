@@ -236,16 +236,22 @@ LmSummary refine(TsaiCamera& cam, std::span<const Correspondence> pts, const Pac
   const bool use_focal = prior && prior->focal_px && p.intrinsics;
   const int extra = (use_centre ? 3 : 0) + (use_focal ? 1 : 0);
   const double w = std::sqrt(double(pts.size()));
-  auto residuals = [&](const Eigen::VectorXd& v) {
-    const TsaiCamera c = unpack(v, base, pk);
-    Eigen::VectorXd r(2 * pts.size() + extra);
-    int k = 2 * static_cast<int>(pts.size());
+  const Eigen::Index n_rows = 2 * Eigen::Index(pts.size());
+  auto prior_residuals = [&](const TsaiCamera& c) {
+    Eigen::VectorXd r(extra);
+    int k = 0;
     if (use_centre) {
       const Eigen::Vector3d centre = -c.R.transpose() * c.T;
       r.segment<3>(k) = w * (centre - *prior->centre_laser) / prior->centre_sigma_m;
       k += 3;
     }
     if (use_focal) r(k) = w * (c.f / *prior->focal_px - 1) / prior->focal_sigma_rel;
+    return r;
+  };
+  auto residuals = [&](const Eigen::VectorXd& v) {
+    const TsaiCamera c = unpack(v, base, pk);
+    Eigen::VectorXd r(n_rows + extra);
+    r.tail(extra) = prior_residuals(c);
     for (size_t i = 0; i < pts.size(); ++i) {
       const auto q = c.project(pts[i].laser);
       if (!q) {
@@ -257,7 +263,39 @@ LmSummary refine(TsaiCamera& cam, std::span<const Correspondence> pts, const Pac
     }
     return r;
   };
-  const LmSummary s = levenberg_marquardt(residuals, x, lm);
+  // The correspondences' rows analytically (forward differences would
+  // project every point once per parameter, most of a RANSAC's time), the
+  // prior's few by differences.
+  const Eigen::Index n_intrinsics = x.size() - 6;
+  auto jacobian = [&](const Eigen::VectorXd& v, const Eigen::VectorXd& r, Eigen::MatrixXd& J) {
+    const TsaiCamera c = unpack(v, base, pk);
+    J.setZero(r.size(), v.size());
+    const Eigen::Matrix3d Jl = so3_left_jacobian(v.segment<3>(n_intrinsics));  // R = exp(w) R0
+    for (Eigen::Index i = 0; i < Eigen::Index(pts.size()); ++i) {
+      const Eigen::Vector3d u = c.R * pts[i].laser;
+      const auto q = c.project_camera_point(u + c.T);
+      if (!q) continue;  // the constant residual of a point that does not project
+      auto rows = J.middleRows<2>(2 * i);
+      Eigen::Index j = 0;
+      if (pk.intrinsics) {
+        // f, and kappa1 f^2 (kappa1 moves with f at a fixed parameter).
+        rows.col(j++) = q->d_log_f / c.f - 2 * c.kappa1 / c.f * q->d_kappa1;
+        rows.col(j++) = q->d_kappa1 / (c.f * c.f);
+        if (pk.principal_point) {
+          rows(0, j++) = 1;
+          rows(1, j++) = 1;
+        }
+        if (pk.scale) rows(0, j++) = (q->px.x() - c.cx) / c.sx;
+      }
+      for (int k = 0; k < 2; ++k)
+        rows.block<1, 3>(k, j) = u.cross(q->d_xc.row(k).transpose()).transpose() * Jl;
+      rows.block<2, 3>(0, j + 3) = q->d_xc;
+    }
+    forward_differences(
+        [&](const Eigen::VectorXd& y) { return prior_residuals(unpack(y, base, pk)); }, v,
+        r.tail(extra), J, n_rows, lm.step_scale);
+  };
+  const LmSummary s = levenberg_marquardt(residuals, jacobian, x, lm);
   cam = unpack(x, base, pk);
   return s;
 }

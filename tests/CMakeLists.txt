@@ -24,7 +24,7 @@ endfunction()
 
 scanrig_test(core_tests LABEL unit
   SOURCES core/test_camera.cpp core/test_ptx.cpp core/test_camera_io.cpp core/test_scan.cpp
-          core/test_tsai.cpp core/test_memory.cpp
+          core/test_tsai.cpp core/test_memory.cpp core/test_least_squares.cpp
   LIBS scanrig_core)
 scanrig_test(registration_tests LABEL unit ONE_PROCESS
   SOURCES core/test_registration.cpp core/test_session_rig.cpp

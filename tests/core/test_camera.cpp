@@ -127,6 +127,66 @@ TEST(TsaiCamera, PointsBeyondTheDistortionFoldDoNotProject) {
   EXPECT_FALSE(t.project({0, 0, -1}));  // behind the camera
 }
 
+TEST(TsaiCamera, ProjectionDerivativesMatchDifferences) {
+  for (const double kappa1 : {-1.2e-7, 0.0, 2e-7}) {
+    TsaiCamera t;
+    t.width = 1536;
+    t.height = 1024;
+    t.f = 1400;
+    t.kappa1 = kappa1;
+    t.cx = 770;
+    t.cy = 505;
+    t.sx = 1.02;
+    std::mt19937 g(7);
+    std::uniform_real_distribution<double> U(-1, 1);
+    for (int i = 0; i < 100; ++i) {
+      const Eigen::Vector3d xc(1.5 * U(g), U(g), 3 + 0.5 * U(g));
+      const auto p = t.project_camera_point(xc);
+      ASSERT_TRUE(p);
+      EXPECT_LT((p->px - *t.project(xc)).norm(), 1e-9);  // R = I, T = 0
+      auto at = [&](const TsaiCamera& c, const Eigen::Vector3d& x) {
+        return *c.project_camera_point(x);
+      };
+      const double h = 1e-6;
+      for (int k = 0; k < 3; ++k) {
+        const Eigen::Vector3d e = Eigen::Vector3d::Unit(k) * h;
+        const Eigen::Vector2d d = (at(t, xc + e).px - at(t, xc - e).px) / (2 * h);
+        EXPECT_LT((d - p->d_xc.col(k)).norm(), 1e-4 * (1 + d.norm())) << k;
+      }
+      TsaiCamera a = t, b = t;
+      a.f *= std::exp(h);
+      b.f *= std::exp(-h);
+      const Eigen::Vector2d df = (at(a, xc).px - at(b, xc).px) / (2 * h);
+      EXPECT_LT((df - p->d_log_f).norm(), 1e-4 * (1 + df.norm()));
+      a = t;
+      b = t;
+      const double hk = 1e-12;
+      a.kappa1 += hk;
+      b.kappa1 -= hk;
+      const Eigen::Vector2d dk = (at(a, xc).px - at(b, xc).px) / (2 * hk);
+      EXPECT_LT((dk - p->d_kappa1).norm(), 1e-3 * (1 + dk.norm()));
+    }
+  }
+}
+
+TEST(So3, TheLeftJacobianCarriesAChangeOfTheRotationVector) {
+  auto exp_of = [](const Eigen::Vector3d& w) -> Eigen::Matrix3d {
+    const double a = w.norm();
+    return a > 0 ? Eigen::AngleAxisd(a, w / a).toRotationMatrix() : Eigen::Matrix3d::Identity();
+  };
+  for (const Eigen::Vector3d& w : {Eigen::Vector3d(0, 0, 0), Eigen::Vector3d(0.3, -0.2, 0.5),
+                                   Eigen::Vector3d(1e-10, 0, 2e-10), Eigen::Vector3d(0, 2.5, 0)}) {
+    const Eigen::Vector3d dw(2e-6, -1e-6, 1.5e-6);
+    const Eigen::Matrix3d lhs = exp_of(w + dw);
+    const Eigen::Matrix3d rhs = exp_of(so3_left_jacobian(w) * dw) * exp_of(w);
+    EXPECT_LT((lhs - rhs).norm(), 1e-10) << w.transpose();
+    // And it is not the identity once w is large: the test above can fail.
+    if (w.norm() > 1) {
+      EXPECT_GT((exp_of(dw) * exp_of(w) - lhs).norm(), 1e-7);
+    }
+  }
+}
+
 TEST(CameraMount, PanTurnsClockwiseAndAnglesMeanWhatTheySay) {
   CameraMount m;
   auto axis = [](const Eigen::Isometry3d& p) { return Eigen::Vector3d(p.linear().row(2)); };
