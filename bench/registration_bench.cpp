@@ -324,6 +324,11 @@ int main(int argc, char** argv) {
           prior.centre_laser = -pose.linear().transpose() * pose.translation();
           prior.centre_sigma_m = 0.05;
           ro.tsai.prior = prior;
+        } else if (mode == "none") {
+          // As `scanrig register --config` without a rectangle or a pan
+          // angle: the rig's lens and how far the camera sits from the
+          // scanner's centre are known, not where it points.
+          ro.tsai.prior = prior;
         }
         Sample s;
         if (place || mode == "none") {

@@ -1035,9 +1035,13 @@ double median_edge_distance(const cv::Mat& refl8, const cv::Mat& other8, const c
 
 std::optional<Placement> predict_placement(const Scan& scan, cv::Size photo, double focal_px,
                                            const CameraMount& mount, double pan_deg) {
+  return placement_of_camera(scan, photo, focal_px, camera_from_laser(pan_deg, mount).linear());
+}
+
+std::optional<Placement> placement_of_camera(const Scan& scan, cv::Size photo, double focal_px,
+                                             const Eigen::Matrix3d& camera_from_laser_rotation) {
   if (scan.rows < 2 || scan.cols < 2 || focal_px <= 0) return std::nullopt;
-  const Eigen::Isometry3d pose = camera_from_laser(pan_deg, mount);
-  const Eigen::Matrix3d laser_from_cam = pose.linear().transpose();
+  const Eigen::Matrix3d laser_from_cam = camera_from_laser_rotation.transpose();
   auto ray = [&](double u, double v) {
     const Eigen::Vector3d d((u - (photo.width - 1) / 2.0) / focal_px,
                             (v - (photo.height - 1) / 2.0) / focal_px, 1);
@@ -1178,31 +1182,221 @@ std::vector<Placement> search_placements(const Scan& scan, const cv::Mat& photo_
   return out;
 }
 
+std::vector<Eigen::Matrix3d> search_rotations(const Scan& scan, const cv::Mat& photo_bgr,
+                                              double focal_px, int candidates) {
+  std::vector<Eigen::Matrix3d> out;
+  if (scan.rows < 2 || scan.cols < 2 || focal_px <= 0 || photo_bgr.empty()) return out;
+  const cv::Mat refl8 = feature_image(scan), valid = feature_mask(scan);
+  const ReflectanceEdgeMaps maps = reflectance_edge_maps(refl8);
+  std::vector<Eigen::Vector3d> along;
+  const std::vector<Eigen::Vector3d> all = edge_points_3d(scan, maps, valid, &along);
+  // An even subset of the edges with a direction, each with its unit ray and
+  // its direction along the edge, in buckets of a degree of azimuth.
+  constexpr int kBuckets = 360;
+  struct Edge {
+    Eigen::Vector3d X, ray, along;
+  };
+  std::array<std::vector<Edge>, kBuckets> buckets;
+  const double every = std::max(1.0, double(all.size()) / 20000.0);
+  for (double i = 0; i < all.size(); i += every) {
+    const size_t k = size_t(i);
+    if (!along[k].allFinite() || all[k].norm() < 1e-6) continue;
+    const Eigen::Vector3d ray = all[k].normalized();
+    const double az = std::atan2(ray.y(), ray.x()) * 180 / std::numbers::pi + 180;
+    buckets[std::clamp(int(az), 0, kBuckets - 1)].push_back({all[k], ray, along[k] - all[k]});
+  }
+  TsaiCamera cam;
+  cam.width = photo_bgr.cols;
+  cam.height = photo_bgr.rows;
+  cam.f = focal_px;
+  cam.cx = (cam.width - 1) / 2.0;
+  cam.cy = (cam.height - 1) / 2.0;
+  const double ppc = photo_pixels_per_cell(scan, cam);
+  const OrientedPhotoEdgeMap coarse(photo_bgr, ppc, std::min(1.0, 2.0 / ppc));
+  const double half_diag = std::atan(std::hypot(cam.width, cam.height) / (2 * focal_px));
+  const double cos_half_diag = std::cos(half_diag);
+  const double deg = 180 / std::numbers::pi;
+  struct Score {
+    double cost = 1e18;
+    int count = 0;
+  };
+  // What an edge laid at random on the photo scores in each orientation's
+  // map: the mean capped distance over the photo.
+  auto random_level = [&](double cap) {
+    std::array<double, OrientedPhotoEdgeMap::kBins> mu{};
+    for (int b = 0; b < OrientedPhotoEdgeMap::kBins; ++b) {
+      double sum = 0;
+      int n = 0;
+      for (int y = 0; y < cam.height; y += 8)
+        for (int x = 0; x < cam.width; x += 8, ++n) sum += coarse.distance({x, y}, b, cap);
+      mu[b] = n ? sum / n : cap;
+    }
+    return mu;
+  };
+  std::vector<std::pair<double, std::array<double, OrientedPhotoEdgeMap::kBins>>> level_cache;
+  auto levels = [&](double cap) -> const std::array<double, OrientedPhotoEdgeMap::kBins>& {
+    for (const auto& [c, mu] : level_cache)
+      if (c == cap) return mu;
+    level_cache.emplace_back(cap, random_level(cap));
+    return level_cache.back().second;
+  };
+  // How far the edges a camera at the scanner's centre with rotation R sees
+  // lie closer to the photo's than at random: the capped oriented distances'
+  // shortfall from the random level over the square root of their number,
+  // negated (lower is better). A view whose few edges fit by chance does not
+  // outscore one whose many edges fit.
+  auto score = [&](const Eigen::Matrix3d& R, double cap) {
+    const std::array<double, OrientedPhotoEdgeMap::kBins>& mu = levels(cap);
+    const Eigen::Vector3d axis = R.row(2).transpose();
+    // The azimuths a ray within the half diagonal of the axis can have.
+    const double el_axis = std::asin(std::clamp(axis.z(), -1.0, 1.0));
+    const double c = std::cos(std::abs(el_axis) + half_diag);
+    const double reach =
+        c > 1e-3 ? std::asin(std::min(1.0, std::sin(half_diag) / c)) * deg + 1 : 180;
+    const double az_axis = std::atan2(axis.y(), axis.x()) * deg + 180;
+    double sum = 0;
+    int count = 0;
+    const int b0 = int(std::floor(az_axis - reach)), b1 = int(std::floor(az_axis + reach));
+    for (int b = b0; b <= std::min(b1, b0 + kBuckets - 1); ++b)
+      for (const Edge& e : buckets[((b % kBuckets) + kBuckets) % kBuckets]) {
+        if (e.ray.dot(axis) < cos_half_diag) continue;
+        const Eigen::Vector3d xc = R * e.X, tc = R * e.along;
+        const double u = focal_px * xc.x() / xc.z() + cam.cx,
+                     v = focal_px * xc.y() / xc.z() + cam.cy;
+        if (u < 0 || v < 0 || u > cam.width - 1 || v > cam.height - 1) continue;
+        // The edge's direction in the photo, and the bin of its normal.
+        const double tx = tc.x() * xc.z() - xc.x() * tc.z(), ty = tc.y() * xc.z() - xc.y() * tc.z();
+        if (tx * tx + ty * ty < 1e-18) continue;
+        const int bin = OrientedPhotoEdgeMap::bin_of(std::atan2(tx, -ty));
+        sum += mu[bin] - coarse.distance({u, v}, bin, cap);
+        ++count;
+      }
+    return count >= 50 ? Score{-sum / std::sqrt(double(count)), count} : Score{};
+  };
+  // The elevations the scan covers, less a quarter of the photo's height.
+  const GridAngles grid(scan);
+  const double el_hi = grid.el0 * deg, el_lo = (grid.el0 - (scan.rows - 1) * grid.el_step) * deg;
+  const double v_quarter = 0.5 * std::atan(0.5 * std::min(cam.width, cam.height) / focal_px) * deg;
+  struct Cand {
+    Score s;
+    Eigen::Matrix3d R;
+  };
+  std::vector<Cand> cands;
+  constexpr double kStep = 3;  // degrees
+  // The grid's cap reaches half a step: a right view is up to that far off.
+  const double grid_cap = std::max(4 * ppc, focal_px * std::tan(0.5 * kStep / deg));
+  for (const double roll : {0.0, 90.0, -90.0})
+    for (double pitch = el_lo + v_quarter; pitch <= el_hi - v_quarter + 1e-9; pitch += kStep)
+      for (double pan = 0; pan < 360 - 1e-9; pan += kStep) {
+        CameraMount m;
+        m.offset_m = Eigen::Vector3d::Zero();
+        m.pitch_deg = pitch;
+        m.roll_deg = roll;
+        const Eigen::Matrix3d R = camera_from_laser(pan, m).linear();
+        cands.push_back({score(R, grid_cap), R});
+      }
+  std::erase_if(cands, [&](const Cand& c) { return c.s.count == 0; });
+  auto by_cost = [](const Cand& a, const Cand& b) { return a.s.cost < b.s.cost; };
+  std::sort(cands.begin(), cands.end(), by_cost);
+  auto distinct_best = [&](const std::vector<Cand>& from, size_t n) {
+    std::vector<Cand> picked;
+    for (const Cand& c : from) {
+      if (picked.size() >= n) break;
+      bool distinct = true;
+      for (const Cand& d : picked)
+        distinct &= Eigen::AngleAxisd(c.R * d.R.transpose()).angle() * deg > 2.5 * kStep;
+      if (distinct) picked.push_back(c);
+    }
+    return picked;
+  };
+  // The best distinct cells, each refined by a pattern search over where it
+  // points and its roll, with a cap that narrows as the steps do.
+  std::vector<Cand> refined;
+  for (Cand c : distinct_best(cands, size_t(2 * candidates))) {
+    double step = kStep / 2;
+    for (int round = 0; round < 4; ++round, step /= 2) {
+      const double cap = std::max(4 * ppc, focal_px * std::tan(step / deg));
+      c.s = score(c.R, cap);
+      bool moved = true;
+      for (int pass = 0; pass < 6 && moved; ++pass) {
+        moved = false;
+        for (int k = 0; k < 3; ++k)
+          for (const double sgn : {-1.0, 1.0}) {
+            const Eigen::Matrix3d R =
+                Eigen::AngleAxisd(sgn * step / deg, Eigen::Vector3d::Unit(k)).toRotationMatrix() *
+                c.R;
+            const Score s = score(R, cap);
+            if (s.cost < c.s.cost - 1e-9) {
+              c = {s, R};
+              moved = true;
+            }
+          }
+      }
+    }
+    refined.push_back(c);
+  }
+  std::sort(refined.begin(), refined.end(), by_cost);
+  for (const Cand& c : distinct_best(refined, size_t(candidates))) out.push_back(c.R);
+  return out;
+}
+
 RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& photo_bgr,
                                            const RegistrationOptions& options,
                                            const std::optional<TsaiCamera>& intrinsics,
                                            int candidates) {
   // Each candidate place through the whole pipeline; the gate and the edge
   // agreement pick the winner.
+  const auto t0 = Clock::now();
   std::optional<RegistrationReport> best;
   const std::optional<double> focal = intrinsics           ? std::optional<double>(intrinsics->f)
                                       : options.tsai.prior ? options.tsai.prior->focal_px
                                                            : std::nullopt;
-  for (const Placement& p :
-       search_placements(scan, photo_bgr, candidates, options.rescale, focal)) {
-    RegistrationReport r = register_photo(scan, photo_bgr, p, options, intrinsics);
-    auto key = [](const RegistrationReport& x) {
-      return std::make_tuple(x.success ? 0 : 1,
-                             x.mean_edge_after_px < 0 ? 1e9 : x.mean_edge_after_px);
-    };
+  auto key = [](const RegistrationReport& x) {
+    return std::make_tuple(x.success ? 0 : 1,
+                           x.mean_edge_after_px < 0 ? 1e9 : x.mean_edge_after_px);
+  };
+  // True when a registration is good enough to stop looking.
+  auto weigh = [&](RegistrationReport r) {
     if (!best || key(r) < key(*best)) best = std::move(r);
-    if (best->success && best->mean_edge_after_px >= 0 && best->mean_edge_after_px < 0.5) break;
+    return best->success && best->mean_edge_after_px >= 0 && best->mean_edge_after_px < 0.5;
+  };
+  if (focal) {
+    // With the focal length known: the rotations that lay the panorama's
+    // edges on the photo's, each registered as from a pan angle (the
+    // rotation and the scanner's centre as the prior).
+    for (const Eigen::Matrix3d& R : search_rotations(scan, photo_bgr, *focal, candidates)) {
+      const auto place = placement_of_camera(scan, photo_bgr.size(), *focal, R);
+      if (!place) continue;
+      RegistrationOptions o = options;
+      CameraPrior prior = o.tsai.prior.value_or(CameraPrior{});
+      prior.rotation = R;
+      if (!prior.centre_laser) {
+        prior.centre_laser = Eigen::Vector3d::Zero();
+        prior.centre_sigma_m = o.default_centre_sigma_m;
+      }
+      if (!prior.focal_px) prior.focal_px = focal;
+      o.tsai.prior = prior;
+      // The rotation is the search's from the scanner's centre, not the
+      // rig's: the camera's offset from that centre turns the best one by
+      // up to about 10 degrees (0.26 m at 2-3 m), and the right camera
+      // lies that far from it.
+      o.gate_max_turn_from_rig_deg = std::max(o.gate_max_turn_from_rig_deg, 20.0);
+      Placement p = *place;
+      p.source = "rotation search";
+      if (weigh(register_photo(scan, photo_bgr, p, o, intrinsics))) break;
+    }
+  } else {
+    for (const Placement& p :
+         search_placements(scan, photo_bgr, candidates, options.rescale, focal))
+      if (weigh(register_photo(scan, photo_bgr, p, options, intrinsics))) break;
   }
   if (!best) {
     RegistrationReport r;
     r.reason = "no place in the panorama matches the photo's edges";
+    r.times.total_s = since(t0);
     return r;
   }
+  best->times.total_s = since(t0);  // the search and every candidate's registration
   return *best;
 }
 

@@ -229,6 +229,17 @@ struct RegistrationReport {
 // Predicted placement from the rig's nominal camera at a pan angle.
 std::optional<Placement> predict_placement(const Scan& scan, cv::Size photo_size, double focal_px,
                                            const CameraMount& mount, double pan_deg);
+// The same from a camera's rotation (camera_from_laser) at the scanner's centre.
+std::optional<Placement> placement_of_camera(const Scan& scan, cv::Size photo_size, double focal_px,
+                                             const Eigen::Matrix3d& camera_from_laser_rotation);
+// With the focal length known and the camera near the scanner's centre: the
+// best `candidates` distinct rotations over a grid of where the camera may
+// point (every 3 degrees of pan and tilt over the scan's elevations) and its
+// roll (upright or turned 90 degrees either way), each scored by how close
+// the panorama's reflectance edges in its view land on the photo's edges
+// that run their way (the pose search's oriented score, coarse).
+std::vector<Eigen::Matrix3d> search_rotations(const Scan& scan, const cv::Mat& photo_bgr,
+                                              double focal_px, int candidates);
 // The photo's area found by a coarse search over the whole panorama: the
 // best `candidates` distinct places (field of view 40-70 degrees unless the
 // focal length is known, upright or turned 90 degrees), each refined by the
@@ -246,8 +257,11 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
                                   const RegistrationOptions& options = {},
                                   const std::optional<TsaiCamera>& intrinsics = std::nullopt);
 
-// With no placement at all: registers the photo at each searched candidate
-// place and keeps the best (a passing gate first, then edge agreement).
+// With no placement at all: registers the photo from each candidate and
+// keeps the best (a passing gate first, then edge agreement). The
+// candidates are search_rotations' when the focal length is known (the
+// intrinsics' or the prior's), registered as from a pan angle with the
+// rotation as the prior's; else search_placements' places.
 RegistrationReport register_photo_anywhere(
     const Scan& scan, const cv::Mat& photo_bgr, const RegistrationOptions& options = {},
     const std::optional<TsaiCamera>& intrinsics = std::nullopt, int candidates = 6);

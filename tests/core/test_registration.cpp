@@ -402,6 +402,37 @@ TEST_F(Registration, WithARectangleThePoseSearchIsWeighedToo) {
   EXPECT_GT(planar_passed, 0) << "the comparison is tested only where the planar camera passed";
 }
 
+// With neither a rectangle nor a pan angle, only the rig's lens and that
+// the camera rides on the head: the rotation search over the whole
+// panorama finds where the camera looks, and the registration from there
+// the camera.
+TEST_F(Registration, WithNothingButTheLensTheRotationSearchFindsThePhoto) {
+  const sim::Station& st = *station_;
+  for (int k : {1, 2}) {
+    const sim::Shot& shot = st.shots[k];
+    const std::vector<Eigen::Matrix3d> found =
+        search_rotations(st.scan, shot.image, st.nominal.camera.focal_px, 6);
+    ASSERT_FALSE(found.empty());
+    // From the scanner's centre, not the camera's: within the parallax of
+    // the mount's 26 cm offset.
+    EXPECT_LT(Eigen::AngleAxisd(found[0] * shot.truth.R.transpose()).angle() * 180 / CV_PI, 10)
+        << "photo " << k;
+    for (size_t i = 1; i < found.size(); ++i)
+      EXPECT_GT(Eigen::AngleAxisd(found[i] * found[0].transpose()).angle() * 180 / CV_PI, 7)
+          << "the candidates are distinct places";
+    RegistrationOptions ro;
+    CameraPrior prior;
+    prior.focal_px = st.nominal.camera.focal_px;
+    prior.centre_laser = Eigen::Vector3d::Zero();
+    prior.centre_sigma_m = std::max(0.1, st.nominal.mount.offset_m.norm());
+    ro.tsai.prior = prior;
+    const RegistrationReport rep = register_photo_anywhere(st.scan, shot.image, ro);
+    EXPECT_TRUE(rep.success) << rep.reason;
+    ASSERT_TRUE(rep.camera) << rep.reason;
+    EXPECT_LT(median_error(st.scan, shot.truth, *rep.camera), 2.0) << "photo " << k;
+  }
+}
+
 TEST_F(Registration, APhotoOverTheFramesGapIsPlacedBesideItsCentre) {
   // A 333-degree frame: the last photo of the plan reaches past the last
   // column into the unscanned gap. Its far edge must stay to the right of
@@ -454,6 +485,16 @@ TEST_F(Registration, RefusesAPhotoOfAnotherPlace) {
     EXPECT_FALSE(rep.reason.empty());
   }
   EXPECT_EQ(accepted, 0);
+  // Nor anywhere in the panorama.
+  RegistrationOptions ro;
+  CameraPrior prior;
+  prior.focal_px = st.nominal.camera.focal_px;
+  prior.centre_laser = Eigen::Vector3d::Zero();
+  prior.centre_sigma_m = std::max(0.1, st.nominal.mount.offset_m.norm());
+  ro.tsai.prior = prior;
+  const RegistrationReport rep = register_photo_anywhere(st.scan, other.shots[0].image, ro);
+  EXPECT_FALSE(rep.success) << rep.reason;
+  EXPECT_FALSE(rep.reason.empty());
 }
 
 TEST_F(Registration, MatchingOnTheWindowIsMatchingOnTheGrid) {
