@@ -49,6 +49,17 @@ class Registration : public ::testing::Test {
     ro.tsai.prior = prior;
     return ro;
   }
+  // What a rig says without a pan angle: the lens, and that the camera
+  // rides on the head within the mount's offset of the scanner's centre.
+  static RegistrationOptions with_lens_prior(const sim::Station& st) {
+    RegistrationOptions ro;
+    CameraPrior prior;
+    prior.focal_px = st.nominal.camera.focal_px;
+    prior.centre_laser = Eigen::Vector3d::Zero();
+    prior.centre_sigma_m = std::max(0.1, st.nominal.mount.offset_m.norm());
+    ro.tsai.prior = prior;
+    return ro;
+  }
   // Where the rig's nominal camera puts the photo at its pan angle, in the
   // station's scan or in another grid of its lines.
   static std::optional<Placement> pan_placement(const sim::Station& st, const sim::Shot& shot) {
@@ -384,13 +395,7 @@ TEST_F(Registration, WithARectangleThePoseSearchIsWeighedToo) {
     const Placement place{PlanarTransform::from_rect(sim::footprint_in_grid(st.scan, shot.truth),
                                                      shot.image.size(), 0),
                           "rect"};
-    RegistrationOptions ro;
-    CameraPrior prior;  // the lens and that the camera rides on the head
-    prior.focal_px = st.nominal.camera.focal_px;
-    prior.centre_laser = Eigen::Vector3d::Zero();
-    prior.centre_sigma_m = st.nominal.mount.offset_m.norm();
-    ro.tsai.prior = prior;
-    const RegistrationReport rep = register_photo(st.scan, shot.image, place, ro);
+    const RegistrationReport rep = register_photo(st.scan, shot.image, place, with_lens_prior(st));
     EXPECT_TRUE(rep.pose_search.run) << "photo " << k;
     ASSERT_EQ(rep.candidates.size(), 2u) << "photo " << k;
     planar_passed += rep.candidates[0].success;
@@ -420,13 +425,8 @@ TEST_F(Registration, WithNothingButTheLensTheRotationSearchFindsThePhoto) {
     for (size_t i = 1; i < found.size(); ++i)
       EXPECT_GT(Eigen::AngleAxisd(found[i] * found[0].transpose()).angle() * 180 / CV_PI, 7)
           << "the candidates are distinct places";
-    RegistrationOptions ro;
-    CameraPrior prior;
-    prior.focal_px = st.nominal.camera.focal_px;
-    prior.centre_laser = Eigen::Vector3d::Zero();
-    prior.centre_sigma_m = std::max(0.1, st.nominal.mount.offset_m.norm());
-    ro.tsai.prior = prior;
-    const RegistrationReport rep = register_photo_anywhere(st.scan, shot.image, ro);
+    const RegistrationReport rep =
+        register_photo_anywhere(st.scan, shot.image, with_lens_prior(st));
     EXPECT_TRUE(rep.success) << rep.reason;
     ASSERT_TRUE(rep.camera) << rep.reason;
     EXPECT_LT(median_error(st.scan, shot.truth, *rep.camera), 2.0) << "photo " << k;
@@ -486,13 +486,8 @@ TEST_F(Registration, RefusesAPhotoOfAnotherPlace) {
   }
   EXPECT_EQ(accepted, 0);
   // Nor anywhere in the panorama.
-  RegistrationOptions ro;
-  CameraPrior prior;
-  prior.focal_px = st.nominal.camera.focal_px;
-  prior.centre_laser = Eigen::Vector3d::Zero();
-  prior.centre_sigma_m = std::max(0.1, st.nominal.mount.offset_m.norm());
-  ro.tsai.prior = prior;
-  const RegistrationReport rep = register_photo_anywhere(st.scan, other.shots[0].image, ro);
+  const RegistrationReport rep =
+      register_photo_anywhere(st.scan, other.shots[0].image, with_lens_prior(st));
   EXPECT_FALSE(rep.success) << rep.reason;
   EXPECT_FALSE(rep.reason.empty());
 }
