@@ -6,6 +6,7 @@
 #include <cmath>
 #include <functional>
 #include <limits>
+#include <map>
 #include <numbers>
 #include <opencv2/imgproc.hpp>
 #include <optional>
@@ -1233,12 +1234,11 @@ std::vector<Eigen::Matrix3d> search_rotations(const Scan& scan, const cv::Mat& p
     }
     return mu;
   };
-  std::vector<std::pair<double, std::array<double, OrientedPhotoEdgeMap::kBins>>> level_cache;
+  std::map<double, std::array<double, OrientedPhotoEdgeMap::kBins>> level_cache;  // by cap
   auto levels = [&](double cap) -> const std::array<double, OrientedPhotoEdgeMap::kBins>& {
-    for (const auto& [c, mu] : level_cache)
-      if (c == cap) return mu;
-    level_cache.emplace_back(cap, random_level(cap));
-    return level_cache.back().second;
+    auto it = level_cache.find(cap);
+    if (it == level_cache.end()) it = level_cache.emplace(cap, random_level(cap)).first;
+    return it->second;
   };
   // How far the edges a camera at the scanner's centre with rotation R sees
   // lie closer to the photo's than at random: the capped oriented distances'
