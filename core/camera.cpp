@@ -129,6 +129,12 @@ std::optional<TsaiCamera::Projection> TsaiCamera::project_camera_point(
   return p;
 }
 
+Eigen::Matrix3d so3_exp(const Eigen::Vector3d& w) {
+  const double a = w.norm();
+  return a > 0 ? Eigen::Matrix3d(Eigen::AngleAxisd(a, w / a).toRotationMatrix())
+               : Eigen::Matrix3d::Identity();
+}
+
 Eigen::Matrix3d so3_left_jacobian(const Eigen::Vector3d& w) {
   const double a = w.norm();
   Eigen::Matrix3d W;

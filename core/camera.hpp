@@ -71,6 +71,9 @@ struct TsaiCamera {
   Eigen::Vector2d undistorted_sensor(const Eigen::Vector2d& px) const;
 };
 
+// The rotation by the rotation vector w (angle |w| about w / |w|): how the
+// refinements turn a camera from where they started, as exp(w) R0.
+Eigen::Matrix3d so3_exp(const Eigen::Vector3d& w);
 // SO(3)'s left Jacobian: exp(w + dw) = exp(J_l(w) dw) exp(w) to first order.
 // A point u = exp(w) R0 X moves by -[u]x J_l(w) dw, for the refinements that
 // turn a camera by exp(w) from where they started.

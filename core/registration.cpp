@@ -754,9 +754,7 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv:
   // of the focal length's change and the change of kappa1.
   auto camera_at = [&](const Eigen::VectorXd& x) {
     TsaiCamera c = cam;
-    const Eigen::Vector3d w = x.head<3>();
-    const double a = w.norm();
-    if (a > 0) c.R = Eigen::AngleAxisd(a, w / a).toRotationMatrix() * cam.R;
+    c.R = so3_exp(x.head<3>()) * cam.R;
     c.T = cam.T + x.segment<3>(3);
     if (refine_focal) c.f = cam.f * std::exp(x(6));
     // kappa1 as the relative change of the radius at the photo's half

@@ -57,10 +57,7 @@ SessionRig perturbed(const SessionRig& rig, const Eigen::VectorXd& x) {
   const double r2 =
       0.25 * (double(start.width) * start.width + double(start.height) * start.height);
   SessionRig out = rig;
-  const Eigen::Vector3d w = x.head<3>();
-  const double a = w.norm();
-  const Eigen::Matrix3d R =
-      a > 0 ? Eigen::Matrix3d(Eigen::AngleAxisd(a, w / a).toRotationMatrix() * R0) : R0;
+  const Eigen::Matrix3d R = so3_exp(x.head<3>()) * R0;
   const Eigen::Vector3d centre = centre0 + x.segment<3>(3);
   out.camera_from_head.linear() = R;
   out.camera_from_head.translation() = -R * centre;

@@ -201,11 +201,8 @@ TsaiCamera unpack(const Eigen::VectorXd& x, const TsaiCamera& base, const Packin
     }
     if (p.scale) c.sx = x(i++);
   }
-  const Eigen::Vector3d w = x.segment<3>(i);
+  c.R = so3_exp(x.segment<3>(i)) * p.R0;
   i += 3;
-  const double a = w.norm();
-  c.R =
-      (a > 0 ? Eigen::AngleAxisd(a, w / a).toRotationMatrix() : Eigen::Matrix3d::Identity()) * p.R0;
   c.T = x.segment<3>(i);
   return c;
 }

@@ -170,19 +170,18 @@ TEST(TsaiCamera, ProjectionDerivativesMatchDifferences) {
 }
 
 TEST(So3, TheLeftJacobianCarriesAChangeOfTheRotationVector) {
-  auto exp_of = [](const Eigen::Vector3d& w) -> Eigen::Matrix3d {
-    const double a = w.norm();
-    return a > 0 ? Eigen::AngleAxisd(a, w / a).toRotationMatrix() : Eigen::Matrix3d::Identity();
-  };
   for (const Eigen::Vector3d& w : {Eigen::Vector3d(0, 0, 0), Eigen::Vector3d(0.3, -0.2, 0.5),
                                    Eigen::Vector3d(1e-10, 0, 2e-10), Eigen::Vector3d(0, 2.5, 0)}) {
     const Eigen::Vector3d dw(2e-6, -1e-6, 1.5e-6);
-    const Eigen::Matrix3d lhs = exp_of(w + dw);
-    const Eigen::Matrix3d rhs = exp_of(so3_left_jacobian(w) * dw) * exp_of(w);
+    const Eigen::Matrix3d lhs = so3_exp(w + dw);
+    const Eigen::Matrix3d rhs = so3_exp(so3_left_jacobian(w) * dw) * so3_exp(w);
     EXPECT_LT((lhs - rhs).norm(), 1e-10) << w.transpose();
+    // exp(w) turns by |w| about w.
+    EXPECT_NEAR(Eigen::AngleAxisd(so3_exp(w)).angle(), w.norm(), 1e-12);
+    EXPECT_LT((so3_exp(w) * w - w).norm(), 1e-12);
     // And it is not the identity once w is large: the test above can fail.
     if (w.norm() > 1) {
-      EXPECT_GT((exp_of(dw) * exp_of(w) - lhs).norm(), 1e-7);
+      EXPECT_GT((so3_exp(dw) * so3_exp(w) - lhs).norm(), 1e-7);
     }
   }
 }
