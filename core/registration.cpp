@@ -1927,11 +1927,23 @@ RegistrationReport register_photo_on(const Scan& scan, const cv::Mat& photo_bgr,
                                                            candidate_of(alt, "pose search")};
   rep.candidates = alt.candidates = weighed;
   const bool closer = fit_search >= 0 && (fit_planar < 0 || fit_search < fit_planar);
-  const bool take_search = alt.success ? !rep.success || closer : !rep.success && closer;
+  // Of two that fail, one turned further from the rig's rotation than the
+  // gate trusts it loses to one within it, whatever their fits: the rig is
+  // right that far, and outside it the edges have found another place.
+  auto within_turn = [&](const RegistrationReport& r) {
+    return r.turn_from_rig_deg < 0 || r.turn_from_rig_deg <= opt.gate_max_turn_from_rig_deg;
+  };
+  const bool by_turn = within_turn(alt) != within_turn(rep);
+  const bool take_search = alt.success   ? !rep.success || closer
+                           : rep.success ? false
+                           : by_turn     ? within_turn(alt)
+                                         : closer;
   if (take_search) {
     if (!alt.success)
-      alt.reason = "pose search from the rig's camera (its edges fit closer): " + alt.reason +
-                   "; the planar camera: " + rep.reason;
+      alt.reason = std::string("pose search from the rig's camera (") +
+                   (by_turn ? "the planar camera is turned further than the gate trusts"
+                            : "its edges fit closer") +
+                   "): " + alt.reason + "; the planar camera: " + rep.reason;
     else
       alt.reason =
           (rep.success

@@ -412,6 +412,35 @@ TEST_F(Registration, WeighsThePlanarAndThePoseSearchCamerasAndKeepsTheCloserFit)
   }
 }
 
+// Of two cameras that fail the gate, the closer edge fit is kept, unless
+// only one of them lies within the turn from the rig's rotation that the
+// gate trusts: that one is kept, even with the farther fit. Both fail here
+// by an inlier count no photo has; station 1000's photo 1 gives a planar
+// camera with the farther fit and the smaller turn.
+TEST_F(Registration, OfTwoFailingCamerasTheOneWithinTheRigsTurnIsKept) {
+  const sim::Station& st = *station_;
+  const sim::Shot& shot = st.shots[1];
+  const auto place = pan_placement(st, shot);
+  ASSERT_TRUE(place);
+  RegistrationOptions ro = with_rig_prior(st, shot.pan_deg);
+  ro.gate_min_inliers = 1000000;
+  const RegistrationReport both = register_photo(st.scan, shot.image, *place, ro);
+  ASSERT_FALSE(both.success);
+  ASSERT_EQ(both.candidates.size(), 2u);
+  const auto &planar = both.candidates[0], &search = both.candidates[1];
+  ASSERT_FALSE(planar.success || search.success);
+  const bool search_closer = search.edge_fit_px < planar.edge_fit_px;
+  EXPECT_EQ(both.pose_search.used, search_closer) << "both within the turn: the closer fit";
+  const auto& farther = search_closer ? planar : search;
+  const auto& closer = search_closer ? search : planar;
+  ASSERT_LT(farther.turn_from_rig_deg, closer.turn_from_rig_deg)
+      << "the test needs the farther fit to be the less turned";
+  ro.gate_max_turn_from_rig_deg = 0.5 * (farther.turn_from_rig_deg + closer.turn_from_rig_deg);
+  const RegistrationReport turned = register_photo(st.scan, shot.image, *place, ro);
+  ASSERT_FALSE(turned.success);
+  EXPECT_EQ(turned.pose_search.used, !search_closer) << turned.reason;
+}
+
 // With a rectangle the rig gives no rotation, but the rescaling implies one
 // (where the photo's centre and x axis lie in the panorama): the pose
 // search turns that camera and is weighed against the planar one as with a
