@@ -3,7 +3,7 @@
 // session mode (the pan mode, then every photo placed by the rig fitted to
 // the station's registered photos: core/session_rig.hpp), with the
 // per-stage times at the paper's resolution. Prints a table, writes JSON.
-// Usage: registration_bench [--stations N] [--photos K] [--modes rect,pan,none,session]
+// Usage: registration_bench [--stations N] [--photos K] [--modes rect,pan,none,none-lens,session]
 //                           [--ransac ours|paper] [--json FILE] [--diagnose]
 //                           [--first-seed S] [--real DIR|none]
 //                           [--scanner lms-z210|multibeam] [--threads N]
@@ -114,6 +114,9 @@ void real_rows(const std::string& dir, const std::vector<std::string>& modes, nl
               "ctr m", "total", "reason");
   for (const std::string& mode : modes) {
     if (mode == "rect" || mode == "session") continue;  // no user to draw one; one photo
+    // Its rig is known by the lens and the camera's centre, not a mount's
+    // orientation: the none row is the lens alone already.
+    if (mode == "none-lens") continue;
     RegisterInputs in;
     in.intrinsics = *truth;
     if (mode == "pan") {
@@ -326,26 +329,32 @@ int main(int argc, char** argv) {
           ro.tsai.prior = prior;
         } else if (mode == "none") {
           // As `scanrig register --config` without a rectangle or a pan
-          // angle: the rig's lens and how far the camera sits from the
-          // scanner's centre are known, not where it points.
+          // angle: the rig's lens, its mount and how far the camera sits
+          // from the scanner's centre are known, not where the head was.
+          ro.tsai.prior = prior;
+          ro.mount = st.nominal.mount;
+        } else if (mode == "none-lens") {
+          // The lens alone (`scanrig register --intrinsics`, no rig): any
+          // tilt and roll.
           ro.tsai.prior = prior;
         }
+        const bool anywhere = mode == "none" || mode == "none-lens";
         Sample s;
-        if (place || mode == "none") {
+        if (place || anywhere) {
           const auto t0 = std::chrono::steady_clock::now();
           RegistrationReport rep;
           if (multibeam) {
             // As `scanrig register --intrinsics` does it: the lens known.
             RegisterInputs in;
             in.intrinsics = shot.truth;
-            if (mode != "none") in.rig = st.nominal;
+            if (mode != "none-lens") in.rig = st.nominal;
             if (mode == "pan") in.pan_deg = shot.pan_deg;
             in.rect = rect;
             auto r = register_with_rig(st.scan, Photo{shot.image, {}, {}}, in);
             if (r) rep = *r;
           } else {
-            rep = mode == "none" ? register_photo_anywhere(st.scan, shot.image, ro)
-                                 : register_photo(st.scan, shot.image, *place, ro);
+            rep = anywhere ? register_photo_anywhere(st.scan, shot.image, ro)
+                           : register_photo(st.scan, shot.image, *place, ro);
           }
           s.times = rep.times;
           s.times.total_s =
@@ -463,7 +472,7 @@ int main(int argc, char** argv) {
       "%d x %d photos%s)\n",
       stations, photos, multibeam ? "64-beam lidar, outdoors" : "LMS-Z210", scan_size.width,
       scan_size.height, photo_size.width, photo_size.height, multibeam ? ", lens given" : "");
-  std::printf("%-7s %6s %6s %6s %7s %7s %7s %7s %7s %6s | %5s %5s %5s %5s %5s %5s %5s %5s %5s\n",
+  std::printf("%-9s %6s %6s %6s %7s %7s %7s %7s %7s %6s | %5s %5s %5s %5s %5s %5s %5s %5s %5s\n",
               "mode", "gate", "<2px", "wrong", "med px", "med ok", "p95 px", "rot deg", "ctr m",
               "edge", "resc", "match", "calib", "iter", "edge", "pose", "total", "p95 t", "max t");
   nlohmann::json summary = nlohmann::json::object();
@@ -493,7 +502,7 @@ int main(int argc, char** argv) {
     }
     const double n = double(v.size());
     std::printf(
-        "%-7s %5.0f%% %5.0f%% %6d %7.2f %7.2f %7.2f %7.2f %7.3f %6.2f | %5.2f %5.2f %5.2f %5.2f "
+        "%-9s %5.0f%% %5.0f%% %6d %7.2f %7.2f %7.2f %7.2f %7.3f %6.2f | %5.2f %5.2f %5.2f %5.2f "
         "%5.2f %5.2f %5.2f %5.2f %5.2f\n",
         mode.c_str(), 100 * ok / n, 100 * under2 / n, wrong, pct(med, 0.5), pct(med_ok, 0.5),
         pct(p95, 0.5), pct(rot, 0.5), pct(ctr, 0.5), pct(edge, 0.5), pct(tr, 0.5), pct(tm, 0.5),

@@ -1221,7 +1221,8 @@ std::vector<Placement> search_placements(const Scan& scan, const cv::Mat& photo_
 }
 
 std::vector<Eigen::Matrix3d> search_rotations(const Scan& scan, const cv::Mat& photo_bgr,
-                                              double focal_px, int candidates) {
+                                              double focal_px, int candidates,
+                                              const std::optional<CameraMount>& mount) {
   std::vector<Eigen::Matrix3d> out;
   if (scan.rows < 2 || scan.cols < 2 || focal_px <= 0 || photo_bgr.empty()) return out;
   const cv::Mat refl8 = feature_image(scan), valid = feature_mask(scan);
@@ -1322,16 +1323,31 @@ std::vector<Eigen::Matrix3d> search_rotations(const Scan& scan, const cv::Mat& p
   constexpr double kStep = 3;  // degrees
   // The grid's cap reaches half a step: a right view is up to that far off.
   const double grid_cap = std::max(4 * ppc, focal_px * std::tan(0.5 * kStep / deg));
-  for (const double roll : {0.0, 90.0, -90.0})
-    for (double pitch = el_lo + v_quarter; pitch <= el_hi - v_quarter + 1e-9; pitch += kStep)
-      for (double pan = 0; pan < 360 - 1e-9; pan += kStep) {
+  auto add_turn = [&](const CameraMount& m) {
+    for (double pan = 0; pan < 360 - 1e-9; pan += kStep) {
+      const Eigen::Matrix3d R = camera_from_laser(pan, m).linear();
+      cands.push_back({score(R, grid_cap), R});
+    }
+  };
+  if (mount) {
+    // The mount's tilt and a few steps either way: seen from the scanner's
+    // centre, the camera's offset (26 cm up on the simulated head) tilts
+    // the best rotation by up to about 10 degrees when the scene is near.
+    for (const double d : {0.0, -3.0, 3.0, -6.0, 6.0, -9.0, 9.0}) {
+      CameraMount m = *mount;
+      m.offset_m = Eigen::Vector3d::Zero();
+      m.pitch_deg += d;
+      add_turn(m);
+    }
+  } else {
+    for (const double roll : {0.0, 90.0, -90.0})
+      for (double pitch = el_lo + v_quarter; pitch <= el_hi - v_quarter + 1e-9; pitch += kStep) {
         CameraMount m;
-        m.offset_m = Eigen::Vector3d::Zero();
         m.pitch_deg = pitch;
         m.roll_deg = roll;
-        const Eigen::Matrix3d R = camera_from_laser(pan, m).linear();
-        cands.push_back({score(R, grid_cap), R});
+        add_turn(m);
       }
+  }
   std::erase_if(cands, [&](const Cand& c) { return c.s.count == 0; });
   auto by_cost = [](const Cand& a, const Cand& b) { return a.s.cost < b.s.cost; };
   std::sort(cands.begin(), cands.end(), by_cost);
@@ -1401,7 +1417,8 @@ RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& phot
     // With the focal length known: the rotations that lay the panorama's
     // edges on the photo's, each registered as from a pan angle (the
     // rotation and the scanner's centre as the prior).
-    for (const Eigen::Matrix3d& R : search_rotations(scan, photo_bgr, *focal, candidates)) {
+    for (const Eigen::Matrix3d& R :
+         search_rotations(scan, photo_bgr, *focal, candidates, options.mount)) {
       const auto place = placement_of_camera(scan, photo_bgr.size(), *focal, R);
       if (!place) continue;
       RegistrationOptions o = options;

@@ -76,6 +76,11 @@ struct RegistrationOptions {
   // length is about what the rescaling found (beyond the paper).
   bool assume_camera_on_scanner = true;
   double default_centre_sigma_m = 0.5;
+  // With no pan angle: how the camera sits on the head, if the rig says
+  // (its tilt, roll and yaw; the offset is in tsai.prior's centre sigma).
+  // register_photo_anywhere then searches the pan angle alone, the camera
+  // turning with the head, instead of every tilt and roll.
+  std::optional<CameraMount> mount;
   double rescaled_focal_sigma_rel = 0.2;
   int max_iterations = 3;  // section 5 rounds at most (docs/registration.md, step 5)
   // Beyond the paper: register_photo works on the scan's columns the
@@ -237,9 +242,14 @@ std::optional<Placement> placement_of_camera(const Scan& scan, cv::Size photo_si
 // point (every 3 degrees of pan and tilt over the scan's elevations) and its
 // roll (upright or turned 90 degrees either way), each scored by how close
 // the panorama's reflectance edges in its view land on the photo's edges
-// that run their way (the pose search's oriented score, coarse).
+// that run their way (the pose search's oriented score, coarse). With the
+// camera's `mount` known, over the pan angle (every 3 degrees) with the
+// mount's roll and yaw and its tilt within 9 degrees (the offset's
+// parallax); the refinement then turns each best cell a few degrees any
+// way, as a mount's tolerance needs.
 std::vector<Eigen::Matrix3d> search_rotations(const Scan& scan, const cv::Mat& photo_bgr,
-                                              double focal_px, int candidates);
+                                              double focal_px, int candidates,
+                                              const std::optional<CameraMount>& mount = {});
 // The photo's area found by a coarse search over the whole panorama: the
 // best `candidates` distinct places (field of view 40-70 degrees unless the
 // focal length is known, upright or turned 90 degrees), each refined by the

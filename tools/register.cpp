@@ -137,6 +137,7 @@ Result<RegistrationReport> register_prepared(const Scan& scan, const PreparedPho
     } else {
       prior.centre_laser = Eigen::Vector3d::Zero();
       prior.centre_sigma_m = std::max(0.1, rig->mount.offset_m.norm());
+      ropt.mount = rig->mount;  // the search turns the camera with the head
     }
     ropt.tsai.prior = prior;
   }

@@ -492,6 +492,43 @@ TEST_F(Registration, WithNothingButTheLensTheRotationSearchFindsThePhoto) {
   }
 }
 
+// With the rig's mount known but no pan angle (`scanrig register --config`
+// alone): the camera turns with the head, so the search is over the pan
+// angle and a few tilts about the mount's (the search is from the
+// scanner's centre, and the camera's offset tilts the view by up to about
+// 10 degrees at 2-3 m): every candidate is the mounted camera at some pan,
+// tilted by at most that, its roll and yaw as mounted within a few degrees.
+TEST_F(Registration, WithTheMountKnownTheSearchTurnsTheCameraWithTheHead) {
+  const sim::Station& st = *station_;
+  auto from_mounted = [&](const Eigen::Matrix3d& R) {  // degrees, over every pan and tilt
+    double best = 360;
+    CameraMount m = st.nominal.mount;
+    m.offset_m.setZero();
+    for (double tilt = -12; tilt <= 12; tilt += 0.5)
+      for (double pan = 0; pan < 360; pan += 0.5) {
+        m.pitch_deg = st.nominal.mount.pitch_deg + tilt;
+        const Eigen::Matrix3d M = camera_from_laser(pan, m).linear();
+        best = std::min(best, Eigen::AngleAxisd(R * M.transpose()).angle() * 180 / CV_PI);
+      }
+    return best;
+  };
+  RegistrationOptions ro = with_lens_prior(st);
+  ro.mount = st.nominal.mount;
+  for (int k : {1, 2}) {
+    const sim::Shot& shot = st.shots[k];
+    const std::vector<Eigen::Matrix3d> found =
+        search_rotations(st.scan, shot.image, st.nominal.camera.focal_px, 6, ro.mount);
+    ASSERT_FALSE(found.empty());
+    EXPECT_LT(Eigen::AngleAxisd(found[0] * shot.truth.R.transpose()).angle() * 180 / CV_PI, 10)
+        << "photo " << k;
+    for (const Eigen::Matrix3d& R : found) EXPECT_LT(from_mounted(R), 5) << "photo " << k;
+    const RegistrationReport rep = register_photo_anywhere(st.scan, shot.image, ro);
+    EXPECT_TRUE(rep.success) << rep.reason;
+    ASSERT_TRUE(rep.camera) << rep.reason;
+    EXPECT_LT(median_error(st.scan, shot.truth, *rep.camera), 2.0) << "photo " << k;
+  }
+}
+
 TEST_F(Registration, APhotoOverTheFramesGapIsPlacedBesideItsCentre) {
   // A 333-degree frame: the last photo of the plan reaches past the last
   // column into the unscanned gap. Its far edge must stay to the right of
