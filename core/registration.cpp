@@ -1419,22 +1419,43 @@ RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& phot
     // rotation and the scanner's centre as the prior).
     for (const Eigen::Matrix3d& R :
          search_rotations(scan, photo_bgr, *focal, candidates, options.mount)) {
-      const auto place = placement_of_camera(scan, photo_bgr.size(), *focal, R);
-      if (!place) continue;
       RegistrationOptions o = options;
       CameraPrior prior = o.tsai.prior.value_or(CameraPrior{});
-      prior.rotation = R;
-      if (!prior.centre_laser) {
-        prior.centre_laser = Eigen::Vector3d::Zero();
-        prior.centre_sigma_m = o.default_centre_sigma_m;
-      }
       if (!prior.focal_px) prior.focal_px = focal;
+      std::optional<Placement> place;
+      if (options.mount) {
+        // The rig's mount known: the pan angle the rotation implies, and
+        // then the camera as the rig puts it there, as a pan angle given
+        // would (its centre the mount's offset turned with the head).
+        double pan = 0, off = 1e9;
+        for (double a = 0; a < 360; a += 0.1)
+          if (const double d =
+                  Eigen::AngleAxisd(R * camera_from_laser(a, *options.mount).linear().transpose())
+                      .angle();
+              d < off) {
+            off = d;
+            pan = a;
+          }
+        const Eigen::Isometry3d pose = camera_from_laser(pan, *options.mount);
+        prior.rotation = pose.linear();
+        prior.centre_laser = -pose.linear().transpose() * pose.translation();
+        prior.centre_sigma_m = o.mount_centre_sigma_m;
+        place = predict_placement(scan, photo_bgr.size(), *focal, *options.mount, pan);
+      } else {
+        prior.rotation = R;
+        if (!prior.centre_laser) {
+          prior.centre_laser = Eigen::Vector3d::Zero();
+          prior.centre_sigma_m = o.default_centre_sigma_m;
+        }
+        place = placement_of_camera(scan, photo_bgr.size(), *focal, R);
+        // The rotation is the search's from the scanner's centre, not the
+        // rig's: the camera's offset from that centre turns the best one
+        // by up to about 10 degrees (0.26 m at 2-3 m), and the right
+        // camera lies that far from it.
+        o.gate_max_turn_from_rig_deg = std::max(o.gate_max_turn_from_rig_deg, 20.0);
+      }
+      if (!place) continue;
       o.tsai.prior = prior;
-      // The rotation is the search's from the scanner's centre, not the
-      // rig's: the camera's offset from that centre turns the best one by
-      // up to about 10 degrees (0.26 m at 2-3 m), and the right camera
-      // lies that far from it.
-      o.gate_max_turn_from_rig_deg = std::max(o.gate_max_turn_from_rig_deg, 20.0);
       Placement p = *place;
       p.source = "rotation search";
       if (weigh(register_photo(scan, photo_bgr, p, o, intrinsics))) break;

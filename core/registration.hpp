@@ -81,6 +81,9 @@ struct RegistrationOptions {
   // register_photo_anywhere then searches the pan angle alone, the camera
   // turning with the head, instead of every tilt and roll.
   std::optional<CameraMount> mount;
+  // The camera's centre where the mount puts it, within this (a pan angle
+  // found with the mount known).
+  double mount_centre_sigma_m = 0.05;
   double rescaled_focal_sigma_rel = 0.2;
   int max_iterations = 3;  // section 5 rounds at most (docs/registration.md, step 5)
   // Beyond the paper: register_photo works on the scan's columns the
@@ -271,7 +274,9 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
 // keeps the best (a passing gate first, then edge agreement). The
 // candidates are search_rotations' when the focal length is known (the
 // intrinsics' or the prior's), registered as from a pan angle with the
-// rotation as the prior's; else search_placements' places.
+// rotation as the prior's (with `options.mount`, each rotation's pan
+// angle, and the rig's camera there as the prior: exactly as if that pan
+// angle had been given); else search_placements' places.
 RegistrationReport register_photo_anywhere(
     const Scan& scan, const cv::Mat& photo_bgr, const RegistrationOptions& options = {},
     const std::optional<TsaiCamera>& intrinsics = std::nullopt, int candidates = 6);

@@ -526,6 +526,11 @@ TEST_F(Registration, WithTheMountKnownTheSearchTurnsTheCameraWithTheHead) {
     EXPECT_TRUE(rep.success) << rep.reason;
     ASSERT_TRUE(rep.camera) << rep.reason;
     EXPECT_LT(median_error(st.scan, shot.truth, *rep.camera), 2.0) << "photo " << k;
+    // The centre where the mount puts it at the pan found, as with a pan
+    // angle given (the mount's offset is 26 cm; the true camera is within
+    // a few centimetres of the nominal one).
+    const Eigen::Vector3d centre = -rep.camera->R.transpose() * rep.camera->T;
+    EXPECT_LT((centre - shot.truth.centre_laser()).norm(), 0.06) << "photo " << k;
   }
 }
 
