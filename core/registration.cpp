@@ -1415,8 +1415,9 @@ RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& phot
   };
   if (focal) {
     // With the focal length known: the rotations that lay the panorama's
-    // edges on the photo's, each registered as from a pan angle (the
-    // rotation and the scanner's centre as the prior).
+    // edges on the photo's, each registered as from a pan angle (with the
+    // mount known, the rig's camera at the rotation's pan as the prior;
+    // else the rotation and the scanner's centre).
     for (const Eigen::Matrix3d& R :
          search_rotations(scan, photo_bgr, *focal, candidates, options.mount)) {
       RegistrationOptions o = options;

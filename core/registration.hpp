@@ -76,10 +76,10 @@ struct RegistrationOptions {
   // length is about what the rescaling found (beyond the paper).
   bool assume_camera_on_scanner = true;
   double default_centre_sigma_m = 0.5;
-  // With no pan angle: how the camera sits on the head, if the rig says
-  // (its tilt, roll and yaw; the offset is in tsai.prior's centre sigma).
+  // With no pan angle: how the camera sits on the head, if the rig says.
   // register_photo_anywhere then searches the pan angle alone, the camera
-  // turning with the head, instead of every tilt and roll.
+  // turning with the head, instead of every tilt and roll, and registers
+  // each pan it finds as if that pan angle had been given.
   std::optional<CameraMount> mount;
   // The camera's centre where the mount puts it, within this (a pan angle
   // found with the mount known).
