@@ -200,10 +200,21 @@ std::optional<SessionRig> fit_session_rig(std::span<const HeadShot> shots,
     }
   }
   const int min_shots = std::max(1, o.min_shots);
+  // The one pair of shots that agree, when there is exactly one and both
+  // passed their gates.
+  std::vector<int> lone_pair;
+  int pairs = 0;
+  for (int i = 0; i < n; ++i)
+    for (int j = i + 1; j < n; ++j)
+      if (agree(i, j) && ++pairs == 1) lone_pair = {i, j};
+  if (pairs != 1 || !o.lone_trusted_pair || !shots[lone_pair[0]].trusted ||
+      !shots[lone_pair[1]].trusted)
+    lone_pair.clear();
   auto enough = [&](const std::vector<int>& m) {
     int trusted = 0;
     for (int i : m) trusted += shots[i].trusted;
-    return static_cast<int>(m.size()) >= min_shots && trusted >= std::max(1, o.min_trusted);
+    return (static_cast<int>(m.size()) >= min_shots && trusted >= std::max(1, o.min_trusted)) ||
+           (!lone_pair.empty() && m == lone_pair);
   };
   if (!enough(best)) return std::nullopt;
 

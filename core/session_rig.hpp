@@ -55,6 +55,10 @@ struct SessionRigOptions {
   double member_px = 3;
   int min_shots = 3;    // agreeing shots needed for a fit
   int min_trusted = 2;  // of which trusted
+  // Or two trusted shots that agree, when no other two shots do: a small
+  // session (four photos, two of which passed) has a rig, while two pairs
+  // that each agree, or a pair beside a set, leave it to min_shots.
+  bool lone_trusted_pair = true;
 };
 
 struct SessionRig {

@@ -185,12 +185,32 @@ TEST(SessionRig, PhotosThatTradeTheirCentreForTheirTurnAgreeWhenOneRigExplainsTh
   EXPECT_FALSE(fit_session_rig(shots, carried_only));
 }
 
-TEST(SessionRig, NeedsThreePhotosThatAgree) {
+// Two photos that passed their gates and agree found a rig when no other
+// two agree (a session of four, two of which failed); less does not.
+TEST(SessionRig, TwoTrustedPhotosThatAloneAgreeFoundARigAndNothingLessDoes) {
   std::mt19937 g(6);
   std::vector<HeadShot> shots = session_of(4, 20, 40, g);
   // Two photos wrong in two different ways.
   turn(shots[1], 2, Eigen::Vector3d::UnitX());
   turn(shots[3], -3, Eigen::Vector3d::UnitX());
+  const auto rig = fit_session_rig(shots);
+  ASSERT_TRUE(rig);
+  EXPECT_EQ(rig->members, (std::vector<int>{0, 2}));
+  for (int k : {1, 3}) {  // the wrong ones, placed by the two right ones
+    const TsaiCamera truth = at_pan(true_lens(), true_mount(), shots[k].pan_deg);
+    EXPECT_LT(median_distance(predict_camera(*rig, shots[k].pan_deg), truth, shots[k].points), 2)
+        << "shot " << k;
+  }
+  SessionRigOptions no_pairs;
+  no_pairs.lone_trusted_pair = false;
+  EXPECT_FALSE(fit_session_rig(shots, no_pairs));
+  // One of the two failed its gate: it may join a fit, not found one.
+  shots[2].trusted = false;
+  EXPECT_FALSE(fit_session_rig(shots));
+  shots[2].trusted = true;
+  // The two wrong ones wrong the same way agree with each other: two pairs,
+  // and nothing says which is right.
+  turn(shots[3], 5, Eigen::Vector3d::UnitX());
   EXPECT_FALSE(fit_session_rig(shots));
   shots.resize(1);
   EXPECT_FALSE(fit_session_rig(shots));
