@@ -257,7 +257,7 @@ void Processor::register_photo_now(int index, int attempt, bool rig_only) {
       if (r) {
         rep = std::move(*r);
         if (!rig_said.empty() && !rep->success) rep->reason += "; " + rig_said;
-        if (learn_from(index, lines_so_far, *rep) && !rep->success) {
+        if (learn_from(index, attempt, lines_so_far, *rep) && !rep->success) {
           // The rig this photo has just completed places it at once.
           {
             std::lock_guard lock(rig_m_);
@@ -343,11 +343,16 @@ void Processor::register_photo_now(int index, int attempt, bool rig_only) {
   }
 }
 
-bool Processor::learn_from(int index, const Scan& scan, const RegistrationReport& rep) {
+bool Processor::learn_from(int index, int attempt, const Scan& scan,
+                           const RegistrationReport& rep) {
   if (!o_.session_rig) return false;
   double pan = NAN;
   {
     std::lock_guard plock(m_);  // before rig_m_: the order the others take them in
+    // A photo retaken while this one registered (a slow camera's first
+    // take, far from its planned angle): this is no shot of the retake's
+    // pan angle, and the retake's own job will give one.
+    if (photos_[size_t(index)].attempt != attempt) return false;
     pan = photos_[size_t(index)].pan_deg;
   }
   // The work outside the locks: m_ is taken by the acquisition thread for

@@ -105,8 +105,8 @@ class Processor {
   void register_photo_now(int index, int attempt, bool rig_only);
   // A photo's registration alone, for the session's rig: refits it. True
   // when that gave a new rig; the photos that failed before are then given
-  // to it (rig-only jobs).
-  bool learn_from(int index, const Scan& scan, const RegistrationReport& rep);
+  // to it (rig-only jobs). Nothing from an attempt since retaken.
+  bool learn_from(int index, int attempt, const Scan& scan, const RegistrationReport& rep);
   // Before the final texture: the photos the final rig has not placed yet.
   void place_by_final_rig(const Scan& scan);
   void write_final_now();
