@@ -223,7 +223,7 @@ std::optional<SessionRig> fit_session_rig(std::span<const HeadShot> shots,
   std::vector<int> members = best;
   SessionRig rig;
   std::vector<int> fitted;
-  for (int round = 0; round < 3; ++round) {
+  for (int round = 0; round < 3;) {
     rig = fit_to(shots, members, seed);
     fitted = members;
     rig.residual_px.assign(n, 1e9);
@@ -233,9 +233,24 @@ std::optional<SessionRig> fit_session_rig(std::span<const HeadShot> shots,
       rig.residual_px[i] = residual_of(rig, shots[i]);
       if (rig.residual_px[i] <= o.member_px) next.push_back(i);
     }
-    if (!enough(next)) return std::nullopt;
+    if (!enough(next)) {
+      // One wrong shot that agrees with each of the others in pairs can
+      // pull the joint fit off all of them: the member the fit explains
+      // worst goes, and the rest are fitted again (each time one fewer).
+      const auto worst = std::max_element(members.begin(), members.end(), [&](int a, int b) {
+        return rig.residual_px[a] < rig.residual_px[b];
+      });
+      const int dropped = *worst;
+      members.erase(worst);
+      if (!enough(members)) return std::nullopt;
+      if (dropped == seed)
+        seed =
+            *std::find_if(members.begin(), members.end(), [&](int i) { return shots[i].trusted; });
+      continue;
+    }
     if (next == members) break;
     members = std::move(next);
+    ++round;
   }
   rig.members = fitted;
   return rig;

@@ -217,6 +217,25 @@ TEST(SessionRig, TwoTrustedPhotosThatAloneAgreeFoundARigAndNothingLessDoes) {
   EXPECT_FALSE(fit_session_rig(std::vector<HeadShot>{}));
 }
 
+// A wrong shot that agrees with each right one in pairs (a rig fitted to
+// the two explains both) but not with all of them at once: fitted jointly,
+// it pulls the fit off every member; dropped, the right ones make the rig.
+// (The replayed daemon session of the Rig test: four shots agreeing in
+// pairs within 1.6-3.2 px, the joint fit 3.1-10.3 px from them.)
+TEST(SessionRig, AShotThatPullsTheJointFitOffTheOthersIsDropped) {
+  std::mt19937 g(6);
+  std::vector<HeadShot> shots = session_of(4, 20, 42, g);
+  shots[1].trusted = false;
+  shots[2].trusted = false;
+  turn(shots[2], 0.6, Eigen::Vector3d::UnitZ());
+  SessionRigOptions tight;
+  tight.member_px = 1.6;  // the right ones' joint fit with the wrong one is 1.7-1.9 px off them
+  const auto rig = fit_session_rig(shots, tight);
+  ASSERT_TRUE(rig);
+  EXPECT_EQ(rig->members, (std::vector<int>{0, 1, 3}));
+  EXPECT_GT(rig->residual_px[2], 3);
+}
+
 // On a simulated farmhouse, where a photo of a road and a horizon cannot be
 // placed alone: four registered photos place the others by their pan angles.
 TEST(SessionRig, PlacesPhotosByThePanAngleAndRefusesOnesThatDisagree) {
