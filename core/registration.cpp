@@ -446,8 +446,10 @@ ReflectanceEdgeMaps reflectance_edge_maps(const cv::Mat& refl8) {
 
 // Reflectance edges as 3D points, each placed at its sub-cell position
 // across the edge (a parabola through the gradient magnitude at -1, 0, +1
-// cell along the gradient). Edges on depth jumps are left out: there the
-// photo sees the silhouette from another centre than the scanner's.
+// cell along the gradient). Reflectance edges on depth jumps are left out:
+// there the photo sees the silhouette from another centre than the
+// scanner's. Outlines take their place: against open regions (the sky) and
+// on the near side of depth jumps (occluding contours), below.
 // With `along`, also the point a cell further along each edge (NaN where the
 // surface does not reach it), which gives the edge's direction in a photo.
 std::vector<Eigen::Vector3d> edge_points_3d(const Scan& scan, const ReflectanceEdgeMaps& maps,
@@ -518,6 +520,43 @@ std::vector<Eigen::Vector3d> edge_points_3d(const Scan& scan, const ReflectanceE
             along->push_back(Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN()));
         }
       }
+  // Occluding contours: a valid cell whose neighbour lies well behind it
+  // (a depth jump, not one surface). Its near side is the outline of a
+  // solid edge, which the camera sees where the scanner does (the far side
+  // is where the occluded background reappears, which moves with the
+  // centre: left out). The outward normal is the way to the farther cells.
+  for (int r = 1; r + 1 < mask.rows; ++r)
+    for (int c = 1; c + 1 < mask.cols; ++c) {
+      if (!mask.at<uint8_t>(r, c) || !scan.valid(r, c)) continue;
+      const float r0 = scan.range_m(r, c);
+      double ox = 0, oy = 0;
+      for (int dr = -1; dr <= 1; ++dr)
+        for (int dc = -1; dc <= 1; ++dc) {
+          if ((dr == 0 && dc == 0) || !scan.valid(r + dr, c + dc)) continue;
+          const float rn = scan.range_m(r + dr, c + dc);
+          // Behind by more than one surface's tolerance (one_surface).
+          if (rn <= 1.03f * r0 + 0.05f || one_surface(scan, {c, r}, {c + dc, r + dr})) continue;
+          const double k = 1 / std::hypot(double(dr), double(dc));
+          ox += dc * k;
+          oy += dr * k;
+        }
+      const double n = std::hypot(ox, oy);
+      if (n < 0.5) continue;
+      const double nx = ox / n, ny = oy / n;
+      Eigen::Vector3d X_in;
+      if (!cell_point_at(scan, {c - nx, r - ny}, X_in)) continue;
+      const Eigen::Vector3d X0 = point_of(scan, r, c);
+      const Eigen::Vector3d step = X0 - X_in;
+      if (step.norm() > 0.05 * X0.norm() + 0.05) continue;  // not one surface
+      out.push_back(X0 + 0.5 * step);
+      if (along) {
+        Eigen::Vector3d Y_in;
+        if (cell_point_at(scan, {c - nx - ny, r - ny + nx}, Y_in))
+          along->push_back(out.back() + (Y_in - X_in));
+        else
+          along->push_back(Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN()));
+      }
+    }
   return out;
 }
 

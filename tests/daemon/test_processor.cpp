@@ -134,11 +134,11 @@ TEST(Processor, APhotoIsRegisteredOnceTheLinesCoverItsViewAndTheMargin) {
   fs::remove_all(dir);
 }
 
-// Station 1003 at the paper's resolution: photos 0 and 2 fail alone
-// (bench/, pan mode), 1 passes, 3 is on the gate's edge and 4 passes. The
-// rig forms with the second photo that passes; those that failed before
-// are then placed by it at once, the later ones as they come, and at the
-// end every photo is placed by the final rig.
+// Station 1003 at the paper's resolution: photo 0 fails alone (bench/, pan
+// mode, and here), 1 and 2 pass. The rig forms with the second photo that
+// passes; the one that failed before is then placed by it at once, the
+// later ones (3 and 4) as they come, and at the end every photo is placed
+// by the final rig.
 TEST(Processor, OnceThreePhotosAgreeTheRestArePlacedByTheSessionsRig) {
   sim::StationOptions so;
   so.seed = 1003;
@@ -170,14 +170,14 @@ TEST(Processor, OnceThreePhotosAgreeTheRestArePlacedByTheSessionsRig) {
     ASSERT_EQ(photos[k].state, PhotoState::kRegistered) << "photo " << k << ": " << photos[k].note;
     by_rig += photos[k].by_rig;
   }
-  // Before the final pass: photo 1 alone (it passed alone, and there was
-  // no rig yet); photos 0 and 2, which failed alone before there was a
-  // rig, placed by it once it formed, and in the preview.
+  // Before the final pass: photos 1 and 2 alone (they passed alone, and
+  // there was no rig before the second); photo 0, which failed alone
+  // before there was a rig, placed by it once it formed, and in the
+  // preview.
   EXPECT_FALSE(photos[1].by_rig);
-  for (int k : {0, 2}) {
-    EXPECT_TRUE(photos[k].by_rig) << "photo " << k;
-    EXPECT_GE(photos[k].preview_latency_s, 0) << "photo " << k << " is in the preview";
-  }
+  EXPECT_FALSE(photos[2].by_rig);
+  EXPECT_TRUE(photos[0].by_rig);
+  EXPECT_GE(photos[0].preview_latency_s, 0) << "photo 0 is in the preview";
   EXPECT_GE(by_rig, 3);
 
   proc.write_final();
