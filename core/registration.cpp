@@ -492,6 +492,25 @@ std::vector<Eigen::Vector3d> edge_points_3d(const Scan& scan, const ReflectanceE
         along->push_back(Y);
       }
     }
+  // An outline at valid cell (r, c), the surface running on `inward` (a
+  // unit step in the grid): its point is the surface extrapolated half a
+  // cell outward, and with `along`, that point moved by the surface's step
+  // `side` (a unit step along the outline).
+  auto add_outline = [&](int r, int c, cv::Point2d inward, cv::Point2d side) {
+    Eigen::Vector3d X_in;
+    if (!cell_point_at(scan, {c + inward.x, r + inward.y}, X_in)) return;
+    const Eigen::Vector3d X0 = point_of(scan, r, c);
+    const Eigen::Vector3d step = X0 - X_in;             // one cell outward on the surface
+    if (step.norm() > 0.05 * X0.norm() + 0.05) return;  // not one surface
+    out.push_back(X0 + 0.5 * step);
+    if (along) {
+      Eigen::Vector3d Y_in;
+      if (cell_point_at(scan, {c + inward.x + side.x, r + inward.y + side.y}, Y_in))
+        along->push_back(out.back() + (Y_in - X_in));
+      else
+        along->push_back(Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN()));
+    }
+  };
   // Outlines against open regions: a valid cell beside one. The outline
   // lies between its beam and the next, which missed: half a cell out on
   // average, along the reflectance gradient (which points away from the
@@ -506,19 +525,7 @@ std::vector<Eigen::Vector3d> edge_points_3d(const Scan& scan, const ReflectanceE
         const double n = std::hypot(gx.at<float>(r, c), gy.at<float>(r, c));
         if (n < 1e-6) continue;
         const double nx = gx.at<float>(r, c) / n, ny = gy.at<float>(r, c) / n;
-        Eigen::Vector3d X_in;
-        if (!cell_point_at(scan, {c + nx, r + ny}, X_in)) continue;
-        const Eigen::Vector3d X0 = point_of(scan, r, c);
-        const Eigen::Vector3d step = X0 - X_in;               // one cell outward on the surface
-        if (step.norm() > 0.05 * X0.norm() + 0.05) continue;  // not one surface
-        out.push_back(X0 + 0.5 * step);
-        if (along) {
-          Eigen::Vector3d Y_in;
-          if (cell_point_at(scan, {c + nx - ny, r + ny + nx}, Y_in))
-            along->push_back(out.back() + (Y_in - X_in));
-          else
-            along->push_back(Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN()));
-        }
+        add_outline(r, c, {nx, ny}, {-ny, nx});
       }
   // Occluding contours: a valid cell whose neighbour lies well behind it
   // (a depth jump, not one surface). Its near side is the outline of a
@@ -543,19 +550,7 @@ std::vector<Eigen::Vector3d> edge_points_3d(const Scan& scan, const ReflectanceE
       const double n = std::hypot(ox, oy);
       if (n < 0.5) continue;
       const double nx = ox / n, ny = oy / n;
-      Eigen::Vector3d X_in;
-      if (!cell_point_at(scan, {c - nx, r - ny}, X_in)) continue;
-      const Eigen::Vector3d X0 = point_of(scan, r, c);
-      const Eigen::Vector3d step = X0 - X_in;
-      if (step.norm() > 0.05 * X0.norm() + 0.05) continue;  // not one surface
-      out.push_back(X0 + 0.5 * step);
-      if (along) {
-        Eigen::Vector3d Y_in;
-        if (cell_point_at(scan, {c - nx - ny, r - ny + nx}, Y_in))
-          along->push_back(out.back() + (Y_in - X_in));
-        else
-          along->push_back(Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN()));
-      }
+      add_outline(r, c, {-nx, -ny}, {-ny, nx});
     }
   return out;
 }
