@@ -53,8 +53,14 @@ struct SessionRigOptions {
   // After the joint fit, a shot stays a member when the fit projects its
   // points within this (median) of its own camera.
   double member_px = 3;
-  int min_shots = 3;    // agreeing shots needed for a fit
-  int min_trusted = 2;  // of which trusted
+  // Agreeing shots needed for a fit, of which trusted. The set is always
+  // gathered around a trusted shot; the others may have failed their gates
+  // and still be right (a gate refuses many right cameras: too few control
+  // points, a mean edge distance pulled up by edges the photo lacks). Two
+  // such shots agreeing with a trusted one found a rig (docs/registration.md:
+  // registration_bench --photos 4, session under 2 px 109 -> 115 of 120).
+  int min_shots = 3;
+  int min_trusted = 1;
   // Or two trusted shots that agree, when no other two shots do: a small
   // session (four photos, two of which passed) has a rig, while two pairs
   // that each agree, or a pair beside a set, leave it to min_shots.

@@ -326,7 +326,8 @@ int run_process(const ProcessArgs& a, std::ostream& out, std::ostream& err) {
     out << "session rig: off (--no-session)\n";
   else if (!session)
     out << "session rig: none (" << own_passed
-        << " photo(s) registered alone; 3 that agree are needed)\n";
+        << " photo(s) registered alone; a rig needs 3 photos that agree, one of them "
+           "registered alone, or the only 2 that agree, both registered alone)\n";
   else
     out << "session rig: fitted to " << session->members.size() << " photo(s) (" << own_passed
         << " registered alone)"

@@ -217,6 +217,32 @@ TEST(SessionRig, TwoTrustedPhotosThatAloneAgreeFoundARigAndNothingLessDoes) {
   EXPECT_FALSE(fit_session_rig(std::vector<HeadShot>{}));
 }
 
+// One photo passed its gate and two that failed theirs agree with it (the
+// daemon's functional test under load: four right cameras, 1.0-1.5 px from
+// the truth, three refused by coverage or mean edge distance): the three
+// found a rig and it places the fourth. Shots that failed found nothing
+// among themselves, however many agree.
+TEST(SessionRig, OneTrustedPhotoAndTwoThatAgreeWithItFoundARig) {
+  std::mt19937 g(11);
+  std::vector<HeadShot> shots = session_of(4, 20, 42, g);
+  for (int k : {1, 2, 3}) shots[k].trusted = false;
+  turn(shots[3], 3, Eigen::Vector3d::UnitX());  // wrong: agrees with nothing
+  const auto rig = fit_session_rig(shots);
+  ASSERT_TRUE(rig);
+  EXPECT_EQ(rig->members, (std::vector<int>{0, 1, 2}));
+  const TsaiCamera truth = at_pan(true_lens(), true_mount(), shots[3].pan_deg);
+  EXPECT_LT(median_distance(predict_camera(*rig, shots[3].pan_deg), truth, shots[3].points), 2);
+  SessionRigOptions two_trusted;
+  two_trusted.min_trusted = 2;
+  EXPECT_FALSE(fit_session_rig(shots, two_trusted));
+  // Without the trusted one, the two that failed and agree found nothing;
+  // nor do three.
+  shots[0].trusted = false;
+  EXPECT_FALSE(fit_session_rig(shots));
+  turn(shots[3], -3, Eigen::Vector3d::UnitX());
+  EXPECT_FALSE(fit_session_rig(shots));
+}
+
 // A wrong shot that agrees with each right one in pairs (a rig fitted to
 // the two explains both) but not with all of them at once: fitted jointly,
 // it pulls the fit off every member; dropped, the right ones make the rig.
