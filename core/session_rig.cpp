@@ -210,11 +210,21 @@ std::optional<SessionRig> fit_session_rig(std::span<const HeadShot> shots,
   if (pairs != 1 || !o.lone_trusted_pair || !shots[lone_pair[0]].trusted ||
       !shots[lone_pair[1]].trusted)
     lone_pair.clear();
-  auto enough = [&](const std::vector<int>& m) {
+  int trusted_shots = 0;
+  for (const HeadShot& s : shots) trusted_shots += s.trusted && !s.points.empty();
+  const bool lone_shot = o.lone_trusted_shot && trusted_shots == 1;
+  auto trusted_in = [&](const std::vector<int>& m) {
     int trusted = 0;
     for (int i : m) trusted += shots[i].trusted;
-    return (static_cast<int>(m.size()) >= min_shots && trusted >= std::max(1, o.min_trusted)) ||
+    return trusted;
+  };
+  auto founds = [&](const std::vector<int>& m) {  // by the rules before the lone shot
+    return (static_cast<int>(m.size()) >= min_shots &&
+            trusted_in(m) >= std::max(1, o.min_trusted)) ||
            (!lone_pair.empty() && m == lone_pair);
+  };
+  auto enough = [&](const std::vector<int>& m) {
+    return founds(m) || (lone_shot && trusted_in(m) == 1);
   };
   if (!enough(best)) return std::nullopt;
 
@@ -253,6 +263,7 @@ std::optional<SessionRig> fit_session_rig(std::span<const HeadShot> shots,
     ++round;
   }
   rig.members = fitted;
+  rig.lone_shot = !founds(fitted);
   return rig;
 }
 

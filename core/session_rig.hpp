@@ -65,6 +65,14 @@ struct SessionRigOptions {
   // session (four photos, two of which passed) has a rig, while two pairs
   // that each agree, or a pair beside a set, leave it to min_shots.
   bool lone_trusted_pair = true;
+  // Or, when only one shot passed its gate, that shot (with the shots that
+  // agree with it): a session of photos that mostly fail alone still has a
+  // rig, to be refined on all their edges (refine_rig_on_edges) before it
+  // places them; one camera carried to other pan angles also carries the
+  // trade of its centre for its turn, and the edge checks of the placement
+  // refuse the pan angles it is far off at. registration_bench --photos 4:
+  // session under 2 px 115 -> 117 of 120, none worse.
+  bool lone_trusted_shot = true;
 };
 
 struct SessionRig {
@@ -73,6 +81,7 @@ struct SessionRig {
   std::vector<int> members;  // the shots that agree, by index into the fit's input
   std::vector<double> residual_px;  // per input shot: median distance of the fit from it
   int edge_photos = 0;              // photos it was refined on (refine_rig_on_edges); 0: not
+  bool lone_shot = false;           // founded by SessionRigOptions::lone_trusted_shot alone
 };
 
 // The largest set of shots that agree (options), then one camera-from-head

@@ -878,6 +878,7 @@ class DaemonImpl final : public Daemon {
       for (const json& ph : ps["photos"]) registered += ph["state"] == "registered";
       j["photos"] = ps["photos"];
       j["preview"] = ps["preview"];
+      j["session_rig"] = ps["session_rig"];
       if (ps.contains("result")) j["result"] = ps["result"];
     } else {
       j["photos"] = json::array();

@@ -201,6 +201,28 @@ void Processor::register_job(int index, int attempt, bool rig_only) {
   }
 }
 
+void Processor::shot_job(int index, int attempt) {
+  try {
+    std::string path;
+    double pan = NAN;
+    {
+      std::lock_guard lock(m_);
+      if (photos_[size_t(index)].attempt != attempt) return;
+      path = photos_[size_t(index)].path;
+      pan = photos_[size_t(index)].pan_deg;
+    }
+    auto photo = read_photo(path);
+    if (!photo) return;
+    const Scan lines_so_far = snapshot(true);
+    RegisterInputs in;
+    in.rig = rig_;
+    in.pan_deg = pan;
+    if (auto r = register_with_rig(lines_so_far, *photo, in))
+      learn_from(index, attempt, lines_so_far, *r);
+  } catch (const std::exception&) {  // no shot from it; its placement stands
+  }
+}
+
 void Processor::final_job() {
   try {
     write_final_now();
@@ -245,10 +267,19 @@ void Processor::register_photo_now(int index, int attempt, bool rig_only) {
     std::string rig_said;
     if (rig_now) {
       RegistrationReport r = place_by_session_alone(lines_so_far, *photo, in, *rig_now);
-      if (r.success)
+      if (r.success) {
         rep = std::move(r);
-      else
+        // A rig one photo founded (SessionRigOptions::lone_trusted_shot)
+        // needs the shots of the photos it places: each is registered
+        // alone as well, after its placement is in the preview.
+        if (rig_now->lone_shot && !rig_only) {
+          std::lock_guard lock(m_);
+          jobs_.push_back([this, index, attempt] { shot_job(index, attempt); });
+          cv_.notify_all();
+        }
+      } else {
         rig_said = r.reason;
+      }
     }
     if (!rep && rig_only) return;  // no rig, or one it disagrees with: its failure stands
     if (!rep) {
@@ -564,6 +595,16 @@ nlohmann::json Processor::status() const {
     photos.push_back(j);
   }
   nlohmann::json j = {{"photos", photos}, {"preview", preview_dir() + "/texture.png"}};
+  {
+    std::lock_guard rig_lock(rig_m_);  // after m_, as everywhere
+    nlohmann::json rig = {{"shots", own_shots_.size()}, {"fitted", bool(session_rig_)}};
+    if (session_rig_) {
+      rig["fitted_to"] = session_rig_->members.size();
+      rig["founded_by_one_photo"] = session_rig_->lone_shot;
+      rig["refined_on_edges"] = session_rig_->edge_photos;
+    }
+    j["session_rig"] = rig;
+  }
   if (final_) {
     j["result"] = {{"ok", final_->ok},           {"dir", final_->dir},
                    {"texture", final_->texture}, {"borders", final_->borders},

@@ -101,6 +101,10 @@ class Processor {
   // These two catch what the others throw. rig_only: a photo that failed,
   // placed by a newer rig if it agrees with it, else left as it was.
   void register_job(int index, int attempt, bool rig_only = false);
+  // A photo placed by a rig one photo founded (SessionRig::lone_shot),
+  // registered alone for the shot it gives the rig; its own state is the
+  // placement's.
+  void shot_job(int index, int attempt);
   void final_job();
   void register_photo_now(int index, int attempt, bool rig_only);
   // A photo's registration alone, for the session's rig: refits it. True
@@ -135,7 +139,7 @@ class Processor {
   // The session's rig: fitted to the photos registered alone that passed
   // (own_shots_), refitted as more do (rig_version_ counts the fits);
   // placed_with_ holds the version that placed a photo (0: alone).
-  std::mutex rig_m_;
+  mutable std::mutex rig_m_;
   std::map<int, HeadShot> own_shots_;
   std::map<int, RegistrationReport> own_reports_;
   std::optional<SessionRig> session_rig_;

@@ -57,6 +57,21 @@ void print_status(const json& s, bool photos) {
             << " registered\n";
   if (s["camera"].contains("error"))
     std::cout << "camera: " << s["camera"]["error"].get<std::string>() << "\n";
+  if (s.contains("session_rig") && s["session_rig"].is_object()) {
+    const json& r = s["session_rig"];
+    std::cout << "session rig: ";
+    if (!r.value("fitted", false))
+      std::cout << "none yet";
+    else
+      std::cout << "fitted to " << r.value("fitted_to", 0) << " photo(s)"
+                << (r.value("founded_by_one_photo", false) ? ", founded by the one that passed"
+                                                           : "")
+                << (r.value("refined_on_edges", 0) > 0
+                        ? ", refined on " + std::to_string(r.value("refined_on_edges", 0)) +
+                              " photos' edges"
+                        : std::string());
+    std::cout << " (" << r.value("shots", 0) << " registered alone)\n";
+  }
   if (photos)
     for (const json& p : s["photos"]) std::cout << photo_row(p) << "\n";
   if (s.contains("preview")) std::cout << "preview: " << s["preview"].get<std::string>() << "\n";

@@ -204,15 +204,23 @@ TEST(SessionRig, TwoTrustedPhotosThatAloneAgreeFoundARigAndNothingLessDoes) {
   SessionRigOptions no_pairs;
   no_pairs.lone_trusted_pair = false;
   EXPECT_FALSE(fit_session_rig(shots, no_pairs));
-  // One of the two failed its gate: it may join a fit, not found one.
+  // One of the two failed its gate: it may join a fit, not found one (the
+  // other then founds a rig of its own: TheOnlyPhotoThatPassedFoundsARigOfItsOwn).
   shots[2].trusted = false;
-  EXPECT_FALSE(fit_session_rig(shots));
+  no_pairs.lone_trusted_pair = true;
+  no_pairs.lone_trusted_shot = false;
+  EXPECT_FALSE(fit_session_rig(shots, no_pairs));
   shots[2].trusted = true;
   // The two wrong ones wrong the same way agree with each other: two pairs,
   // and nothing says which is right.
   turn(shots[3], 5, Eigen::Vector3d::UnitX());
   EXPECT_FALSE(fit_session_rig(shots));
+  // One shot alone: a rig of its own when it passed, none when it failed.
   shots.resize(1);
+  const auto alone = fit_session_rig(shots);
+  ASSERT_TRUE(alone);
+  EXPECT_TRUE(alone->lone_shot);
+  shots[0].trusted = false;
   EXPECT_FALSE(fit_session_rig(shots));
   EXPECT_FALSE(fit_session_rig(std::vector<HeadShot>{}));
 }
@@ -229,11 +237,13 @@ TEST(SessionRig, OneTrustedPhotoAndTwoThatAgreeWithItFoundARig) {
   turn(shots[3], 3, Eigen::Vector3d::UnitX());  // wrong: agrees with nothing
   const auto rig = fit_session_rig(shots);
   ASSERT_TRUE(rig);
+  EXPECT_FALSE(rig->lone_shot);
   EXPECT_EQ(rig->members, (std::vector<int>{0, 1, 2}));
   const TsaiCamera truth = at_pan(true_lens(), true_mount(), shots[3].pan_deg);
   EXPECT_LT(median_distance(predict_camera(*rig, shots[3].pan_deg), truth, shots[3].points), 2);
   SessionRigOptions two_trusted;
   two_trusted.min_trusted = 2;
+  two_trusted.lone_trusted_shot = false;
   EXPECT_FALSE(fit_session_rig(shots, two_trusted));
   // Without the trusted one, the two that failed and agree found nothing;
   // nor do three.
@@ -241,6 +251,38 @@ TEST(SessionRig, OneTrustedPhotoAndTwoThatAgreeWithItFoundARig) {
   EXPECT_FALSE(fit_session_rig(shots));
   turn(shots[3], -3, Eigen::Vector3d::UnitX());
   EXPECT_FALSE(fit_session_rig(shots));
+}
+
+// The only photo that passed its gate founds a rig of its own when nothing
+// else does (the others wrong and disagreeing); it says so, for the daemon
+// places only the photos that fail alone by such a rig. Two photos that
+// passed and disagree leave no rig: nothing says which is right.
+TEST(SessionRig, TheOnlyPhotoThatPassedFoundsARigOfItsOwn) {
+  std::mt19937 g(12);
+  std::vector<HeadShot> shots = session_of(4, 20, 42, g);
+  for (int k : {1, 2, 3}) shots[k].trusted = false;
+  turn(shots[1], 2, Eigen::Vector3d::UnitX());
+  turn(shots[2], -3, Eigen::Vector3d::UnitY());
+  turn(shots[3], 4, Eigen::Vector3d::UnitX());
+  const auto rig = fit_session_rig(shots);
+  ASSERT_TRUE(rig);
+  EXPECT_TRUE(rig->lone_shot);
+  EXPECT_EQ(rig->members, (std::vector<int>{0}));
+  EXPECT_LT(
+      median_distance(predict_camera(*rig, shots[0].pan_deg), shots[0].camera, shots[0].points),
+      0.1);
+  SessionRigOptions no_lone_shot;
+  no_lone_shot.lone_trusted_shot = false;
+  EXPECT_FALSE(fit_session_rig(shots, no_lone_shot));
+  // A second that passed, disagreeing with the first: no rig.
+  shots[3].trusted = true;
+  EXPECT_FALSE(fit_session_rig(shots));
+  // Agreeing with it: the lone pair, a rig of the usual kind.
+  turn(shots[3], -4, Eigen::Vector3d::UnitX());
+  const auto pair = fit_session_rig(shots);
+  ASSERT_TRUE(pair);
+  EXPECT_FALSE(pair->lone_shot);
+  EXPECT_EQ(pair->members, (std::vector<int>{0, 3}));
 }
 
 // A wrong shot that agrees with each right one in pairs (a rig fitted to

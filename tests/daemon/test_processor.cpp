@@ -135,11 +135,12 @@ TEST(Processor, APhotoIsRegisteredOnceTheLinesCoverItsViewAndTheMargin) {
 }
 
 // Station 1003 at the paper's resolution: photo 0 fails alone (bench/, pan
-// mode, and here), 1 and 2 pass. The rig forms with the second photo that
-// passes; the one that failed before is then placed by it at once, the
-// later ones (3 and 4) as they come, and at the end every photo is placed
-// by the final rig.
-TEST(Processor, OnceThreePhotosAgreeTheRestArePlacedByTheSessionsRig) {
+// mode, and here), 1 passes. The first photo that passes founds a rig
+// (SessionRigOptions::lone_trusted_shot); the one that failed before is
+// then placed by it at once, the later ones (2-4) as they come, each also
+// registered alone for the shot it gives the rig; at the end every photo
+// is placed by the final rig, refined on all their edges.
+TEST(Processor, OnceAPhotoPassesTheRestArePlacedByTheSessionsRig) {
   sim::StationOptions so;
   so.seed = 1003;
   so.photos = 12;
@@ -170,15 +171,19 @@ TEST(Processor, OnceThreePhotosAgreeTheRestArePlacedByTheSessionsRig) {
     ASSERT_EQ(photos[k].state, PhotoState::kRegistered) << "photo " << k << ": " << photos[k].note;
     by_rig += photos[k].by_rig;
   }
-  // Before the final pass: photos 1 and 2 alone (they passed alone, and
-  // there was no rig before the second); photo 0, which failed alone
-  // before there was a rig, placed by it once it formed, and in the
-  // preview.
+  // Before the final pass: photo 1 alone (there was no rig before it);
+  // photo 0, which failed alone before there was a rig, placed by the one
+  // photo 1 founded, and in the preview; the others placed as they came.
   EXPECT_FALSE(photos[1].by_rig);
-  EXPECT_FALSE(photos[2].by_rig);
   EXPECT_TRUE(photos[0].by_rig);
   EXPECT_GE(photos[0].preview_latency_s, 0) << "photo 0 is in the preview";
-  EXPECT_GE(by_rig, 3);
+  EXPECT_EQ(by_rig, 4);
+  // Every photo gave the rig its shot, those it placed too: the rig is
+  // no longer the one photo 1 founded alone.
+  const auto rig = proc.status()["session_rig"];
+  EXPECT_EQ(rig["shots"], 5) << rig.dump();
+  EXPECT_EQ(rig["founded_by_one_photo"], false) << rig.dump();
+  EXPECT_GE(rig["fitted_to"].get<int>(), 3) << rig.dump();
 
   proc.write_final();
   wait_idle(proc, 600s);

@@ -284,6 +284,7 @@ TEST_F(Rig, WholeScanTakesEveryPhotoAtItsAngleRegistersAndWritesTheModel) {
   std::printf("%d of %zu photos registered\n", registered, s["photos"].size());
   EXPECT_EQ(s["result"]["registered"], registered);
   EXPECT_EQ(registered, 4) << "every photo, by itself or by the session's rig";
+  EXPECT_EQ(s["session_rig"]["fitted"], true) << s["session_rig"].dump();
 }
 
 TEST_F(Rig, AScannerThatHangsUpMidScanIsReconnectedAndNoLineIsLost) {
