@@ -325,9 +325,11 @@ int run_process(const ProcessArgs& a, std::ostream& out, std::ostream& err) {
   if (!a.session)
     out << "session rig: off (--no-session)\n";
   else if (!session)
-    out << "session rig: none (" << own_passed
-        << " photo(s) registered alone; a rig needs 3 photos that agree, one of them "
-           "registered alone, or the only 2 that agree, both registered alone)\n";
+    out << "session rig: none ("
+        << (own_passed == 0
+                ? std::string("no photo registered alone")
+                : std::to_string(own_passed) + " photos registered alone, too few of them agreeing")
+        << ")\n";
   else
     out << "session rig: fitted to " << session->members.size() << " photo(s) (" << own_passed
         << " registered alone)"
