@@ -126,16 +126,17 @@ int main(int argc, char** argv) {
   std::vector<double> latency, reg, preview;
   int registered = 0;
   std::printf(
-      "photo  pan deg  state       edge px  inliers  register s  preview s  preview latency s\n");
+      "photo  pan deg  state       mean edge px  inliers  register s  preview s  preview latency "
+      "s\n");
   for (const json& p : s["photos"]) {
     const bool r = p.value("state", "") == "registered";
     registered += r;
     if (p.contains("register_s")) reg.push_back(p["register_s"]);
     if (p.contains("preview_latency_s")) latency.push_back(p["preview_latency_s"]);
     if (p.contains("preview_s")) preview.push_back(p["preview_s"]);
-    std::printf("%5d  %7.2f  %-10s  %7.2f  %7d  %10.2f  %9.2f  %17s\n", p.value("index", 0),
+    std::printf("%5d  %7.2f  %-10s  %12.2f  %7d  %10.2f  %9.2f  %17s\n", p.value("index", 0),
                 p.value("pan_deg", 0.0), p.value("state", "?").c_str(),
-                p.value("median_edge_px", -1.0), p.value("inliers", 0), p.value("register_s", 0.0),
+                p.value("mean_edge_px", -1.0), p.value("inliers", 0), p.value("register_s", 0.0),
                 p.value("preview_s", 0.0),
                 p.contains("preview_latency_s")
                     ? std::to_string(p["preview_latency_s"].get<double>()).substr(0, 5).c_str()

@@ -359,6 +359,7 @@ void Processor::register_photo_now(int index, int attempt, bool rig_only) {
   if (rep) {
     q.inliers = rep->inliers;
     q.median_edge_px = rep->median_edge_after_px;
+    q.mean_edge_px = rep->mean_edge_after_px;
     q.rms_px = rep->rms_px;
   }
   if (ok && problem.empty()) {
@@ -500,6 +501,7 @@ void Processor::place_by_final_rig(const Scan& scan) {
     q.camera = rep.exported->camera;
     q.by_rig = true;
     q.median_edge_px = rep.median_edge_after_px;
+    q.mean_edge_px = rep.mean_edge_after_px;
     std::lock_guard rig_lock(rig_m_);
     placed_with_[p.index] = version;
   }
@@ -581,6 +583,7 @@ nlohmann::json Processor::status() const {
     if (!p.note.empty()) j["note"] = p.note;
     if (p.state == PhotoState::kRegistered || p.state == PhotoState::kFailed) {
       j["median_edge_px"] = p.median_edge_px;
+      j["mean_edge_px"] = p.mean_edge_px;
       j["inliers"] = p.inliers;
       j["rms_px"] = p.rms_px;
       j["register_s"] = p.register_s;

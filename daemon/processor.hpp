@@ -39,7 +39,9 @@ struct PhotoProgress {
   PhotoState state = PhotoState::kPlanned;
   std::string note;  // why it failed or was missed
   std::string path;  // the photo's file
-  double median_edge_px = -1, rms_px = -1;
+  // The edge distances at its camera (RegistrationReport): the median, in
+  // whole cells mostly, and the mean capped at 5 px, which says more.
+  double median_edge_px = -1, mean_edge_px = -1, rms_px = -1;
   int inliers = 0;
   double register_s = 0;
   double preview_s = 0;           // re-projecting it and re-blending the preview

@@ -29,8 +29,8 @@ std::string photo_row(const json& p) {
   o << "  " << idx << "  pan " << std::setw(6)
     << fixed(p.value("pan_deg", p.value("planned_pan_deg", 0.0)), 1) << "  " << std::left
     << std::setw(11) << p.value("state", "?") << std::right;
-  if (p.contains("median_edge_px")) {
-    o << "  edge " << fixed(p["median_edge_px"].get<double>(), 2) << " px, ";
+  if (p.contains("mean_edge_px")) {
+    o << "  edge " << fixed(p["mean_edge_px"].get<double>(), 2) << " px (mean), ";
     if (p.value("placed_by", "") == "session rig")
       o << "placed by the session's rig";
     else

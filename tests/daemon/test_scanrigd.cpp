@@ -275,8 +275,13 @@ TEST_F(Rig, WholeScanTakesEveryPhotoAtItsAngleRegistersAndWritesTheModel) {
     auto truth = read_truth_json(dir_ + tname);
     ASSERT_TRUE(truth) << truth.error().message;
     const double err = sim::median_error_px(*scan, *truth, cam->camera, 1);
-    std::printf("photo %d: registered, %.2f px from the true camera (edge %.2f px)\n", i, err,
-                p["median_edge_px"].get<double>());
+    // Its edges at the camera it has: the mean says more than the median
+    // (whole cells, mostly); status gives both.
+    const double mean_edge = p.value("mean_edge_px", -1.0);
+    std::printf("photo %d: registered, %.2f px from the true camera (mean edge %.2f px)\n", i, err,
+                mean_edge);
+    EXPECT_GE(mean_edge, 0) << p.dump();
+    EXPECT_GE(p.value("median_edge_px", -1.0), 0) << p.dump();
     // The product's target: within 2 px of the truth (over many stations
     // the registration bench measures how often; this one must).
     EXPECT_LT(err, 2.0) << "photo " << i;
