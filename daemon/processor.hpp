@@ -60,8 +60,8 @@ struct ProcessorOptions {
   BlendMode preview_blend = BlendMode::kWeighted;
   BlendMode final_blend = BlendMode::kMultiband;
   int texture_threads = 0;
-  // Once three photos registered alone agree, the rest are placed by the
-  // rig fitted to them; at the end every photo is, by the final rig.
+  // Once the photos registered alone found a rig (fit_session_rig), the
+  // rest are placed by it; at the end every photo is, by the final rig.
   bool session_rig = true;
 };
 
@@ -138,8 +138,8 @@ class Processor {
   mutable std::mutex lines_m_;
   std::map<uint32_t, ScanLine> lines_;
 
-  // The session's rig: fitted to the photos registered alone that passed
-  // (own_shots_), refitted as more do (rig_version_ counts the fits);
+  // The session's rig: fitted to the photos registered alone (own_shots_,
+  // trusted those that passed), refitted as more come (rig_version_ counts the fits);
   // placed_with_ holds the version that placed a photo (0: alone).
   mutable std::mutex rig_m_;
   std::map<int, HeadShot> own_shots_;

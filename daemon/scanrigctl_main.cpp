@@ -70,7 +70,7 @@ void print_status(const json& s, bool photos) {
                         ? ", refined on " + std::to_string(r.value("refined_on_edges", 0)) +
                               " photos' edges"
                         : std::string());
-    std::cout << " (" << r.value("shots", 0) << " registered alone)\n";
+    std::cout << " (" << r.value("shots", 0) << " photo(s) registered alone, passed or not)\n";
   }
   if (photos)
     for (const json& p : s["photos"]) std::cout << photo_row(p) << "\n";
