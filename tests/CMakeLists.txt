@@ -36,6 +36,7 @@ scanrig_test(texture_tests LABEL unit
 scanrig_test(driver_tests LABEL drivers
   SOURCES drivers/test_lms_codec.cpp drivers/test_tcp_transport.cpp drivers/test_lms_scanner.cpp
           drivers/test_v4l2.cpp drivers/test_gpio.cpp drivers/test_remote.cpp
+          drivers/test_recent_rate.cpp
   LIBS scanrig_drivers scanrig_sim)
 # The codec's fuzz target. -DSCANRIG_FUZZ=ON links it with libFuzzer (needs
 # a Clang whose library has std::expected: docs/development.md); otherwise a

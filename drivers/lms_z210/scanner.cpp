@@ -10,6 +10,7 @@
 #include <thread>
 
 #include "drivers/lms_z210/codec.hpp"
+#include "drivers/recent_rate.hpp"
 
 namespace scanrig {
 
@@ -293,15 +294,9 @@ class LmsZ210 final : public Scanner {
     ScanLine l;
     l.line = expected_++;
     ++stats_.lines;
-    // The line rate the link really carries, over about the last 20 lines.
-    const auto now = Clock::now();
-    if (last_delivery_) {
-      const double dt = std::chrono::duration<double>(now - *last_delivery_).count();
-      if (dt > 0)
-        stats_.line_rate_hz =
-            stats_.line_rate_hz > 0 ? 0.95 * stats_.line_rate_hz + 0.05 / dt : 1 / dt;
-    }
-    last_delivery_ = now;
+    // The line rate the link really carries, over the last 20 lines and 2 s.
+    line_times_.add(Clock::now());
+    stats_.line_rate_hz = line_times_.hz();
     l.frame_angle_deg = deg_of(p.frame_angle_ugon4);
     l.timer_s = p.timer_10us * 1e-5;
     l.received = Clock::now();
@@ -453,7 +448,7 @@ class LmsZ210 final : public Scanner {
   std::vector<Asked> asked_;
   bool resend_gone_ = false;
   bool configuring_ = false;  // BK's echo is waited for only while configuring
-  std::optional<Clock::time_point> last_delivery_;
+  RecentRate line_times_;
   int block_ = 0;  // points per record asked of the instrument; 0: whole lines
   uint64_t window_records_ = 0, window_bytes_ = 0, window_points_ = 0, window_corrupted0_ = 0;
   Clock::time_point last_progress_ = Clock::now();
