@@ -7,8 +7,9 @@
 //                           [--ransac ours|paper] [--json FILE] [--diagnose]
 //                           [--first-seed S] [--real DIR|none]
 //                           [--scanner lms-z210|multibeam] [--threads N]
-//                           [--edge-prior-weight W] [--iterations N]
+//                           [--edge-prior-weight W] [--iterations N] [--candidates N]
 // --iterations: section 5's rounds at most (RegistrationOptions::max_iterations).
+// --candidates: the places register_photo_anywhere registers in the none modes (6).
 // --scanner multibeam: a 64-row spinning lidar over outdoor scenes with its
 // rig's camera and the lens given (--intrinsics), as its own table.
 // --real: a real frame (scan.ptx, image.png, gt.json) registered with its
@@ -161,6 +162,7 @@ int main(int argc, char** argv) {
   int threads = 1;
   double edge_prior_weight = RegistrationOptions{}.edge_prior_weight;  // --edge-prior-weight W
   int max_iterations = RegistrationOptions{}.max_iterations;           // --iterations N
+  int candidates = 6;  // --candidates N: places the none modes register
   for (int i = 1; i < argc; ++i) {
     const bool has_value = i + 1 < argc;
     if (!std::strcmp(argv[i], "--diagnose"))
@@ -183,6 +185,8 @@ int main(int argc, char** argv) {
       edge_prior_weight = std::max(0.0, std::atof(argv[++i]));
     else if (has_value && !std::strcmp(argv[i], "--iterations"))
       max_iterations = std::max(0, std::atoi(argv[++i]));
+    else if (has_value && !std::strcmp(argv[i], "--candidates"))
+      candidates = std::max(1, std::atoi(argv[++i]));
     else if (has_value && !std::strcmp(argv[i], "--threads"))
       threads = std::max(0, std::atoi(argv[++i]));
     else if (has_value && !std::strcmp(argv[i], "--ransac"))
@@ -353,8 +357,9 @@ int main(int argc, char** argv) {
             auto r = register_with_rig(st.scan, Photo{shot.image, {}, {}}, in);
             if (r) rep = *r;
           } else {
-            rep = anywhere ? register_photo_anywhere(st.scan, shot.image, ro)
-                           : register_photo(st.scan, shot.image, *place, ro);
+            rep = anywhere
+                      ? register_photo_anywhere(st.scan, shot.image, ro, std::nullopt, candidates)
+                      : register_photo(st.scan, shot.image, *place, ro);
           }
           s.times = rep.times;
           s.times.total_s =

@@ -4,6 +4,7 @@
 #include <array>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <functional>
 #include <limits>
 #include <map>
@@ -1388,24 +1389,32 @@ std::vector<Eigen::Matrix3d> search_rotations(const Scan& scan, const cv::Mat& p
   return out;
 }
 
+namespace {
+RegistrationReport::Candidate candidate_of(const RegistrationReport& r, const char* source);
+}  // namespace
+
+bool better_placed(const RegistrationReport& a, const RegistrationReport& b) {
+  return std::make_tuple(a.success ? 0 : 1, -a.edge_contrast) <
+         std::make_tuple(b.success ? 0 : 1, -b.edge_contrast);
+}
+
 RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& photo_bgr,
                                            const RegistrationOptions& options,
                                            const std::optional<TsaiCamera>& intrinsics,
                                            int candidates) {
-  // Each candidate place through the whole pipeline; the gate and the edge
-  // agreement pick the winner.
+  // Each candidate place through the whole pipeline; the gate, then the
+  // sharpness of the edges' fit, pick the winner.
   const auto t0 = Clock::now();
   std::optional<RegistrationReport> best;
   const std::optional<double> focal = intrinsics           ? std::optional<double>(intrinsics->f)
                                       : options.tsai.prior ? options.tsai.prior->focal_px
                                                            : std::nullopt;
-  auto key = [](const RegistrationReport& x) {
-    return std::make_tuple(x.success ? 0 : 1,
-                           x.mean_edge_after_px < 0 ? 1e9 : x.mean_edge_after_px);
-  };
+  // Each candidate place's registration, as the report's candidates.
+  std::vector<RegistrationReport::Candidate> weighed;
   // True when a registration is good enough to stop looking.
-  auto weigh = [&](RegistrationReport r) {
-    if (!best || key(r) < key(*best)) best = std::move(r);
+  auto weigh = [&](RegistrationReport r, const std::string& source) {
+    weighed.push_back(candidate_of(r, source.c_str()));
+    if (!best || better_placed(r, *best)) best = std::move(r);
     return best->success && best->mean_edge_after_px >= 0 && best->mean_edge_after_px < 0.5;
   };
   if (focal) {
@@ -1419,6 +1428,7 @@ RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& phot
       CameraPrior prior = o.tsai.prior.value_or(CameraPrior{});
       if (!prior.focal_px) prior.focal_px = focal;
       std::optional<Placement> place;
+      std::string source = "rotation search";
       if (options.mount) {
         // The rig's mount known: the pan angle the rotation implies, and
         // then the camera as the rig puts it there, as a pan angle given
@@ -1437,6 +1447,9 @@ RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& phot
         prior.centre_laser = -pose.linear().transpose() * pose.translation();
         prior.centre_sigma_m = o.mount_centre_sigma_m;
         place = predict_placement(scan, photo_bgr.size(), *focal, *options.mount, pan);
+        char at[48];
+        std::snprintf(at, sizeof at, "rotation search, pan %.1f deg", pan);
+        source = at;
       } else {
         prior.rotation = R;
         if (!prior.centre_laser) {
@@ -1454,12 +1467,12 @@ RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& phot
       o.tsai.prior = prior;
       Placement p = *place;
       p.source = "rotation search";
-      if (weigh(register_photo(scan, photo_bgr, p, o, intrinsics))) break;
+      if (weigh(register_photo(scan, photo_bgr, p, o, intrinsics), source)) break;
     }
   } else {
     for (const Placement& p :
          search_placements(scan, photo_bgr, candidates, options.rescale, focal))
-      if (weigh(register_photo(scan, photo_bgr, p, options, intrinsics))) break;
+      if (weigh(register_photo(scan, photo_bgr, p, options, intrinsics), "placement search")) break;
   }
   if (!best) {
     RegistrationReport r;
@@ -1468,6 +1481,7 @@ RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& phot
     return r;
   }
   best->times.total_s = since(t0);  // the search and every candidate's registration
+  best->candidates = std::move(weighed);
   return *best;
 }
 

@@ -220,7 +220,7 @@ struct RegistrationReport {
   // Every camera the registration weighed (the planar path's, then the pose
   // search's), each with its gate figures; the report is about one of them.
   struct Candidate {
-    std::string source;  // "planar" or "pose search"
+    std::string source;  // "planar", "pose search"; register_photo_anywhere: the place
     bool success = false;
     std::string reason;
     std::optional<TsaiCamera> camera;
@@ -270,13 +270,25 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
                                   const RegistrationOptions& options = {},
                                   const std::optional<TsaiCamera>& intrinsics = std::nullopt);
 
+// Of two registrations of one photo from different places, whether `a` is
+// the better: one that passed the gate beats one that failed it, and then
+// the higher edge contrast wins (how much worse the camera fits turned by
+// three cells). The contrast tells the right place better than the mean
+// edge distance, which is as much the scene's edge density as the fit: a
+// wrong place with many dense edges fits about as close as the right one,
+// but not in a sharp minimum. Over the bench's 360 photos with the mount
+// known, the mean edge distance picked 261 under 2 px, the contrast 275
+// (docs/registration.md, "With nothing known").
+bool better_placed(const RegistrationReport& a, const RegistrationReport& b);
+
 // With no placement at all: registers the photo from each candidate and
-// keeps the best (a passing gate first, then edge agreement). The
+// keeps the best (better_placed). The
 // candidates are search_rotations' when the focal length is known (the
 // intrinsics' or the prior's), registered as from a pan angle with the
 // rotation as the prior's (with `options.mount`, each rotation's pan
 // angle, and the rig's camera there as the prior: exactly as if that pan
-// angle had been given); else search_placements' places.
+// angle had been given); else search_placements' places. The report's
+// `candidates` are then each place's registration, in the order tried.
 RegistrationReport register_photo_anywhere(
     const Scan& scan, const cv::Mat& photo_bgr, const RegistrationOptions& options = {},
     const std::optional<TsaiCamera>& intrinsics = std::nullopt, int candidates = 6);

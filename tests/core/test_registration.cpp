@@ -531,7 +531,37 @@ TEST_F(Registration, WithTheMountKnownTheSearchTurnsTheCameraWithTheHead) {
     // a few centimetres of the nominal one).
     const Eigen::Vector3d centre = -rep.camera->R.transpose() * rep.camera->T;
     EXPECT_LT((centre - shot.truth.centre_laser()).norm(), 0.06) << "photo " << k;
+    // The report lists each pan it registered, in order, the chosen one
+    // among them.
+    ASSERT_FALSE(rep.candidates.empty());
+    EXPECT_LE(rep.candidates.size(), found.size());
+    bool listed = false;
+    for (const auto& c : rep.candidates) {
+      EXPECT_EQ(c.source.rfind("rotation search, pan ", 0), 0u) << c.source;
+      listed |= c.camera && c.camera->R.isApprox(rep.camera->R) && c.success == rep.success;
+    }
+    EXPECT_TRUE(listed) << "photo " << k;
   }
+}
+
+TEST(BetterPlaced, AGatePassBeatsAFailAndThenTheSharperFitWins) {
+  RegistrationReport passed, dense, sharp, none;
+  passed.success = true;
+  passed.edge_contrast = 1.3;
+  passed.mean_edge_after_px = 0.8;
+  // Two that failed: a wrong place whose many edges lie close by chance
+  // (low mean distance, flat minimum), and the right one (sharp minimum).
+  dense.edge_contrast = 1.1;
+  dense.mean_edge_after_px = 0.9;
+  sharp.edge_contrast = 1.9;
+  sharp.mean_edge_after_px = 1.4;
+  // No camera at all: the contrast is unknown (-1).
+  EXPECT_TRUE(better_placed(passed, sharp));
+  EXPECT_FALSE(better_placed(sharp, passed));
+  EXPECT_TRUE(better_placed(sharp, dense)) << "the mean edge distance decided";
+  EXPECT_FALSE(better_placed(dense, sharp));
+  EXPECT_TRUE(better_placed(dense, none));
+  EXPECT_FALSE(better_placed(sharp, sharp)) << "not a strict order";
 }
 
 TEST_F(Registration, APhotoOverTheFramesGapIsPlacedBesideItsCentre) {
