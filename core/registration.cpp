@@ -1359,9 +1359,11 @@ std::vector<Eigen::Matrix3d> search_rotations(const Scan& scan, const cv::Mat& p
     return picked;
   };
   // The best distinct cells, each refined by a pattern search over where it
-  // points and its roll, with a cap that narrows as the steps do.
+  // points and its roll, with a cap that narrows as the steps do. The grid's
+  // rank of the right view is rough (its cap is half a step wide): twenty
+  // cells at least are refined to rank the `candidates` kept.
   std::vector<Cand> refined;
-  for (Cand c : distinct_best(cands, size_t(2 * candidates))) {
+  for (Cand c : distinct_best(cands, size_t(std::max(2 * candidates, 20)))) {
     double step = kStep / 2;
     for (int round = 0; round < 4; ++round, step /= 2) {
       const double cap = std::max(4 * ppc, focal_px * std::tan(step / deg));
