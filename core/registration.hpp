@@ -248,8 +248,9 @@ std::optional<Placement> placement_of_camera(const Scan& scan, cv::Size photo_si
 // that run their way (the pose search's oriented score, coarse). With the
 // camera's `mount` known, over the pan angle (every 3 degrees) with the
 // mount's roll and yaw and its tilt within 9 degrees (the offset's
-// parallax); the refinement then turns each best cell a few degrees any
-// way, as a mount's tolerance needs.
+// parallax); the refinement then turns each of the best cells (twice
+// `candidates`, 20 at least) a few degrees any way, as a mount's tolerance
+// needs, and the best `candidates` distinct ones after it are returned.
 std::vector<Eigen::Matrix3d> search_rotations(const Scan& scan, const cv::Mat& photo_bgr,
                                               double focal_px, int candidates,
                                               const std::optional<CameraMount>& mount = {});
@@ -282,13 +283,13 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
 bool better_placed(const RegistrationReport& a, const RegistrationReport& b);
 
 // With no placement at all: registers the photo from each candidate and
-// keeps the best (better_placed). The
-// candidates are search_rotations' when the focal length is known (the
-// intrinsics' or the prior's), registered as from a pan angle with the
-// rotation as the prior's (with `options.mount`, each rotation's pan
-// angle, and the rig's camera there as the prior: exactly as if that pan
-// angle had been given); else search_placements' places. The report's
-// `candidates` are then each place's registration, in the order tried.
+// keeps the best (better_placed). The candidates are search_rotations'
+// when the focal length is known (the intrinsics' or the prior's),
+// registered as from a pan angle with the rotation as the prior's (with
+// `options.mount`, each rotation's pan angle, and the rig's camera there
+// as the prior: exactly as if that pan angle had been given); else
+// search_placements' places. The report's `candidates` are then each
+// place's registration, in the order tried.
 RegistrationReport register_photo_anywhere(
     const Scan& scan, const cv::Mat& photo_bgr, const RegistrationOptions& options = {},
     const std::optional<TsaiCamera>& intrinsics = std::nullopt, int candidates = 6);
