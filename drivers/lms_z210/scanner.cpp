@@ -49,6 +49,7 @@ class LmsZ210 final : public Scanner {
     partial_.clear();
     asked_.clear();
     stream_pos_.reset();
+    line_times_ = RecentRate{};  // the pause before a resumed scan is not the link's
     scanning_ = true;
     last_progress_ = Clock::now();
     return command({"ST", {int64_t(first_line)}});

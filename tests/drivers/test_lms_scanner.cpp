@@ -160,6 +160,32 @@ TEST(LmsZ210Tcp, AStalledScannerIsAskedAgainAndNoCallOverrunsItsTimeout) {
   EXPECT_LT(longest, 400ms) << "next_line overran its 100 ms timeout";
 }
 
+TEST(LmsZ210Tcp, TheLineRateIsTheLinksAndARestartedScanStartsItAfresh) {
+  const Scan scan = test_scan(10, 40);
+  sim::LmsSimOptions so;
+  so.line_rate_hz = 100;
+  TcpScan rig(scan, so, {});
+  ASSERT_TRUE(rig.start());
+  Scanner* scanner = rig.scanner.get();
+  auto take = [&](int n) {
+    for (int got = 0; got < n;) {
+      auto line = scanner->next_line(500ms);
+      ASSERT_TRUE(line) << line.error().message;
+      ASSERT_TRUE(*line) << "no line within 500 ms";
+      ++got;
+    }
+  };
+  take(scan.cols);
+  EXPECT_GT(scanner->stats().line_rate_hz, 60);
+  EXPECT_LT(scanner->stats().line_rate_hz, 140);
+  // Resumed after a pause: the rate is the new lines', not the pause's.
+  std::this_thread::sleep_for(2500ms);
+  ASSERT_TRUE(scanner->start(20));
+  take(10);
+  EXPECT_GT(scanner->stats().line_rate_hz, 60) << "the pause between the scans was counted";
+  EXPECT_LT(scanner->stats().line_rate_hz, 140);
+}
+
 TEST(LmsZ210Tcp, TurnsTheHeadAndReportsItsStatus) {
   const Scan scan = test_scan(20, 30);
   sim::LmsSimOptions so;
