@@ -1392,7 +1392,7 @@ std::vector<Eigen::Matrix3d> search_rotations(const Scan& scan, const cv::Mat& p
 }
 
 namespace {
-RegistrationReport::Candidate candidate_of(const RegistrationReport& r, const char* source);
+RegistrationReport::Candidate candidate_of(const RegistrationReport& r, std::string source);
 }  // namespace
 
 bool better_placed(const RegistrationReport& a, const RegistrationReport& b) {
@@ -1415,7 +1415,7 @@ RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& phot
   std::vector<RegistrationReport::Candidate> weighed;
   // True when a registration is good enough to stop looking.
   auto weigh = [&](RegistrationReport r, const std::string& source) {
-    weighed.push_back(candidate_of(r, source.c_str()));
+    weighed.push_back(candidate_of(r, source));
     if (!best || better_placed(r, *best)) best = std::move(r);
     return best->success && best->mean_edge_after_px >= 0 && best->mean_edge_after_px < 0.5;
   };
@@ -1875,9 +1875,9 @@ std::optional<TsaiCamera> rough_camera(const std::optional<CameraPrior>& prior, 
   return c;
 }
 
-RegistrationReport::Candidate candidate_of(const RegistrationReport& r, const char* source) {
+RegistrationReport::Candidate candidate_of(const RegistrationReport& r, std::string source) {
   RegistrationReport::Candidate c;
-  c.source = source;
+  c.source = std::move(source);
   c.success = r.success;
   c.reason = r.reason;
   c.camera = r.camera;

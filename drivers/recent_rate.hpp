@@ -1,4 +1,4 @@
-// The rate of recent events (lines off the link, frames off a camera): the
+// The rate of recent events (the scanner's lines off the link): the
 // events over a window that spans at least `min_events` intervals and at
 // least `min_span`, divided by that window's length. A burst after a stall
 // is counted with the stall that held it back, so the rate says what the

@@ -296,11 +296,12 @@ class LmsZ210 final : public Scanner {
     l.line = expected_++;
     ++stats_.lines;
     // The line rate the link really carries, over the last 20 lines and 2 s.
-    line_times_.add(Clock::now());
+    const auto now = Clock::now();
+    line_times_.add(now);
     stats_.line_rate_hz = line_times_.hz();
     l.frame_angle_deg = deg_of(p.frame_angle_ugon4);
     l.timer_s = p.timer_10us * 1e-5;
-    l.received = Clock::now();
+    l.received = now;
     l.range_m.reserve(p.range_mm.size());
     for (uint32_t mm : p.range_mm) l.range_m.push_back(float(mm) / 1000.f);
     for (uint16_t a : p.amplitude) l.amplitude.push_back(float(a) / 65535.f);

@@ -168,11 +168,10 @@ TEST(LmsZ210Tcp, TheLineRateIsTheLinksAndARestartedScanStartsItAfresh) {
   ASSERT_TRUE(rig.start());
   Scanner* scanner = rig.scanner.get();
   auto take = [&](int n) {
-    for (int got = 0; got < n;) {
+    for (int i = 0; i < n; ++i) {
       auto line = scanner->next_line(500ms);
       ASSERT_TRUE(line) << line.error().message;
       ASSERT_TRUE(*line) << "no line within 500 ms";
-      ++got;
     }
   };
   take(scan.cols);
