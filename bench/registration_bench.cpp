@@ -8,8 +8,12 @@
 //                           [--first-seed S] [--real DIR|none]
 //                           [--scanner lms-z210|multibeam] [--threads N]
 //                           [--edge-prior-weight W] [--iterations N] [--candidates N]
+//                           [--pan-fallback N]
 // --iterations: section 5's rounds at most (RegistrationOptions::max_iterations).
 // --candidates: the places register_photo_anywhere registers in the none modes (6).
+// --pan-fallback: the places near the pan angle register_photo_at_pan
+// registers when the pan mode's photo fails the gate
+// (RegistrationOptions::pan_fallback_candidates, 3; 0: off).
 // --scanner multibeam: a 64-row spinning lidar over outdoor scenes with its
 // rig's camera and the lens given (--intrinsics), as its own table.
 // --real: a real frame (scan.ptx, image.png, gt.json) registered with its
@@ -163,6 +167,7 @@ int main(int argc, char** argv) {
   double edge_prior_weight = RegistrationOptions{}.edge_prior_weight;  // --edge-prior-weight W
   int max_iterations = RegistrationOptions{}.max_iterations;           // --iterations N
   int candidates = 6;  // --candidates N: places the none modes register
+  int pan_fallback = RegistrationOptions{}.pan_fallback_candidates;  // --pan-fallback N
   for (int i = 1; i < argc; ++i) {
     const bool has_value = i + 1 < argc;
     if (!std::strcmp(argv[i], "--diagnose"))
@@ -187,6 +192,8 @@ int main(int argc, char** argv) {
       max_iterations = std::max(0, std::atoi(argv[++i]));
     else if (has_value && !std::strcmp(argv[i], "--candidates"))
       candidates = std::max(1, std::atoi(argv[++i]));
+    else if (has_value && !std::strcmp(argv[i], "--pan-fallback"))
+      pan_fallback = std::max(0, std::atoi(argv[++i]));
     else if (has_value && !std::strcmp(argv[i], "--threads"))
       threads = std::max(0, std::atoi(argv[++i]));
     else if (has_value && !std::strcmp(argv[i], "--ransac"))
@@ -324,13 +331,11 @@ int main(int argc, char** argv) {
                             "rect"};
           ro.tsai.prior = prior;
         } else if (mode == "pan") {
-          place = predict_placement(st.scan, shot.image.size(), st.nominal.camera.focal_px,
-                                    st.nominal.mount, shot.pan_deg);
-          const Eigen::Isometry3d pose = camera_from_laser(shot.pan_deg, st.nominal.mount);
-          prior.rotation = pose.linear();
-          prior.centre_laser = -pose.linear().transpose() * pose.translation();
-          prior.centre_sigma_m = 0.05;
-          ro.tsai.prior = prior;
+          // register_photo_at_pan puts the rig's camera at the pan angle
+          // as the prior; the lens is the rig's.
+          CameraPrior lens;
+          lens.focal_px = st.nominal.camera.focal_px;
+          ro.tsai.prior = lens;
         } else if (mode == "none") {
           // As `scanrig register --config` without a rectangle or a pan
           // angle: the rig's lens, its mount and how far the camera sits
@@ -343,8 +348,9 @@ int main(int argc, char** argv) {
           ro.tsai.prior = prior;
         }
         const bool anywhere = mode == "none" || mode == "none-lens";
+        ro.pan_fallback_candidates = pan_fallback;
         Sample s;
-        if (place || anywhere) {
+        if (place || anywhere || mode == "pan") {
           const auto t0 = std::chrono::steady_clock::now();
           RegistrationReport rep;
           if (multibeam) {
@@ -359,6 +365,9 @@ int main(int argc, char** argv) {
           } else {
             rep = anywhere
                       ? register_photo_anywhere(st.scan, shot.image, ro, std::nullopt, candidates)
+                  : mode == "pan"
+                      ? register_photo_at_pan(st.scan, shot.image, shot.pan_deg, st.nominal.mount,
+                                              st.nominal.camera.focal_px, ro)
                       : register_photo(st.scan, shot.image, *place, ro);
           }
           s.times = rep.times;

@@ -1218,7 +1218,8 @@ std::vector<Placement> search_placements(const Scan& scan, const cv::Mat& photo_
 
 std::vector<Eigen::Matrix3d> search_rotations(const Scan& scan, const cv::Mat& photo_bgr,
                                               double focal_px, int candidates,
-                                              const std::optional<CameraMount>& mount) {
+                                              const std::optional<CameraMount>& mount,
+                                              const std::optional<PanWindow>& near) {
   std::vector<Eigen::Matrix3d> out;
   if (scan.rows < 2 || scan.cols < 2 || focal_px <= 0 || photo_bgr.empty()) return out;
   const cv::Mat refl8 = feature_image(scan), valid = feature_mask(scan);
@@ -1316,11 +1317,16 @@ std::vector<Eigen::Matrix3d> search_rotations(const Scan& scan, const cv::Mat& p
     Eigen::Matrix3d R;
   };
   std::vector<Cand> cands;
-  constexpr double kStep = 3;  // degrees
+  // Degrees between pans: 3 over the whole turn, 1 in a window about a
+  // given pan (places that close apart are then distinct).
+  const bool windowed = near && mount;
+  const double kStep = windowed ? 1 : 3;
   // The grid's cap reaches half a step: a right view is up to that far off.
   const double grid_cap = std::max(4 * ppc, focal_px * std::tan(0.5 * kStep / deg));
   auto add_turn = [&](const CameraMount& m) {
-    for (double pan = 0; pan < 360 - 1e-9; pan += kStep) {
+    const double from = windowed ? near->pan_deg - near->half_width_deg : 0;
+    const double to = windowed ? near->pan_deg + near->half_width_deg + 1e-9 : 360 - 1e-9;
+    for (double pan = from; pan < to; pan += kStep) {
       const Eigen::Matrix3d R = camera_from_laser(pan, m).linear();
       cands.push_back({score(R, grid_cap), R});
     }
@@ -1395,6 +1401,32 @@ namespace {
 RegistrationReport::Candidate candidate_of(const RegistrationReport& r, std::string source);
 }  // namespace
 
+namespace {
+// A report made on the scan's columns from `col0`, moved to the whole
+// scan's: the cameras are in the laser frame and need no change; what is
+// in reflectance pixels does.
+void move_columns(RegistrationReport& r, int col0) {
+  r.placement.transform.rect_centre.x += col0;
+  r.rescale.transform.rect_centre.x += col0;
+  for (Match& m : r.matches) m.reflectance.x += col0;
+}
+// The pan angle, to a tenth of a degree, at which the mount turns the
+// camera closest to rotation R.
+double pan_of_rotation(const Eigen::Matrix3d& R, const CameraMount& mount) {
+  double pan = 0, off = 1e9;
+  for (double a = 0; a < 360; a += 0.1)
+    if (const double d =
+            Eigen::AngleAxisd(R * camera_from_laser(a, mount).linear().transpose()).angle();
+        d < off) {
+      off = d;
+      pan = a;
+    }
+  return pan;
+}
+// Degrees between two pan angles, either way round.
+double pan_apart(double a, double b) { return std::abs(std::remainder(a - b, 360.0)); }
+}  // namespace
+
 bool better_placed(const RegistrationReport& a, const RegistrationReport& b) {
   return std::make_tuple(a.success ? 0 : 1, -a.edge_contrast) <
          std::make_tuple(b.success ? 0 : 1, -b.edge_contrast);
@@ -1424,52 +1456,46 @@ RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& phot
     // edges on the photo's, each registered as from a pan angle (with the
     // mount known, the rig's camera at the rotation's pan as the prior;
     // else the rotation and the scanner's centre).
+    std::vector<double> pans;
     for (const Eigen::Matrix3d& R :
          search_rotations(scan, photo_bgr, *focal, candidates, options.mount)) {
+      if (options.mount) {
+        // The rig's mount known: the pan angle the rotation implies, and
+        // then the camera as the rig puts it there, exactly as a pan angle
+        // given would (its centre the mount's offset turned with the head).
+        // Two rotations a tilt apart can give one pan: it is registered once.
+        const double pan = pan_of_rotation(R, *options.mount);
+        if (std::ranges::any_of(pans, [&](double p) { return pan_apart(p, pan) < 0.5; })) continue;
+        pans.push_back(pan);
+        RegistrationOptions o = options;
+        o.pan_fallback_candidates = 0;
+        RegistrationReport r =
+            register_photo_at_pan(scan, photo_bgr, pan, *options.mount, *focal, o, intrinsics);
+        r.placement.source = "rotation search";
+        char at[48];
+        std::snprintf(at, sizeof at, "rotation search, pan %.1f deg", pan);
+        if (weigh(std::move(r), at)) break;
+        continue;
+      }
       RegistrationOptions o = options;
       CameraPrior prior = o.tsai.prior.value_or(CameraPrior{});
       if (!prior.focal_px) prior.focal_px = focal;
-      std::optional<Placement> place;
-      std::string source = "rotation search";
-      if (options.mount) {
-        // The rig's mount known: the pan angle the rotation implies, and
-        // then the camera as the rig puts it there, as a pan angle given
-        // would (its centre the mount's offset turned with the head).
-        double pan = 0, off = 1e9;
-        for (double a = 0; a < 360; a += 0.1)
-          if (const double d =
-                  Eigen::AngleAxisd(R * camera_from_laser(a, *options.mount).linear().transpose())
-                      .angle();
-              d < off) {
-            off = d;
-            pan = a;
-          }
-        const Eigen::Isometry3d pose = camera_from_laser(pan, *options.mount);
-        prior.rotation = pose.linear();
-        prior.centre_laser = -pose.linear().transpose() * pose.translation();
-        prior.centre_sigma_m = o.mount_centre_sigma_m;
-        place = predict_placement(scan, photo_bgr.size(), *focal, *options.mount, pan);
-        char at[48];
-        std::snprintf(at, sizeof at, "rotation search, pan %.1f deg", pan);
-        source = at;
-      } else {
-        prior.rotation = R;
-        if (!prior.centre_laser) {
-          prior.centre_laser = Eigen::Vector3d::Zero();
-          prior.centre_sigma_m = o.default_centre_sigma_m;
-        }
-        place = placement_of_camera(scan, photo_bgr.size(), *focal, R);
-        // The rotation is the search's from the scanner's centre, not the
-        // rig's: the camera's offset from that centre turns the best one
-        // by up to about 10 degrees (0.26 m at 2-3 m), and the right
-        // camera lies that far from it.
-        o.gate_max_turn_from_rig_deg = std::max(o.gate_max_turn_from_rig_deg, 20.0);
+      prior.rotation = R;
+      if (!prior.centre_laser) {
+        prior.centre_laser = Eigen::Vector3d::Zero();
+        prior.centre_sigma_m = o.default_centre_sigma_m;
       }
+      std::optional<Placement> place = placement_of_camera(scan, photo_bgr.size(), *focal, R);
+      // The rotation is the search's from the scanner's centre, not the
+      // rig's: the camera's offset from that centre turns the best one by
+      // up to about 10 degrees (0.26 m at 2-3 m), and the right camera lies
+      // that far from it.
+      o.gate_max_turn_from_rig_deg = std::max(o.gate_max_turn_from_rig_deg, 20.0);
       if (!place) continue;
       o.tsai.prior = prior;
       Placement p = *place;
       p.source = "rotation search";
-      if (weigh(register_photo(scan, photo_bgr, p, o, intrinsics), source)) break;
+      if (weigh(register_photo(scan, photo_bgr, p, o, intrinsics), "rotation search")) break;
     }
   } else {
     for (const Placement& p :
@@ -1485,6 +1511,108 @@ RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& phot
   best->times.total_s = since(t0);  // the search and every candidate's registration
   best->candidates = std::move(weighed);
   return *best;
+}
+
+CameraPrior prior_at_pan(CameraPrior prior, double pan_deg, const CameraMount& mount,
+                         double centre_sigma_m) {
+  const Eigen::Isometry3d pose = camera_from_laser(pan_deg, mount);
+  prior.rotation = pose.linear();
+  prior.centre_laser = -pose.linear().transpose() * pose.translation();
+  prior.centre_sigma_m = centre_sigma_m;
+  return prior;
+}
+
+RegistrationReport register_photo_at_pan(const Scan& scan, const cv::Mat& photo_bgr, double pan_deg,
+                                         const CameraMount& mount, double focal_px,
+                                         const RegistrationOptions& options,
+                                         const std::optional<TsaiCamera>& intrinsics) {
+  const auto t0 = Clock::now();
+  // The photo registered from the rig's camera at `pan`: its placement, and
+  // the camera as the prior (its centre the mount's offset turned with the
+  // head, within mount_centre_sigma_m); on `on`, the scan's columns from
+  // `col0` (the report in the whole scan's columns).
+  auto from_pan = [&](double pan, const RegistrationOptions& base, const Scan& on,
+                      int col0) -> std::optional<RegistrationReport> {
+    std::optional<Placement> place =
+        predict_placement(scan, photo_bgr.size(), focal_px, mount, pan);
+    if (!place) return std::nullopt;
+    RegistrationOptions o = base;
+    CameraPrior prior = o.tsai.prior.value_or(CameraPrior{});
+    if (!prior.focal_px) prior.focal_px = focal_px;
+    o.tsai.prior = prior_at_pan(prior, pan, mount, o.mount_centre_sigma_m);
+    place->transform.rect_centre.x -= col0;
+    RegistrationReport r = register_photo(on, photo_bgr, *place, o, intrinsics);
+    move_columns(r, col0);
+    return r;
+  };
+  std::optional<RegistrationReport> first = from_pan(pan_deg, options, scan, 0);
+  if (!first) {
+    RegistrationReport r;
+    r.reason = "cannot predict the photo's area from the pan angle";
+    r.times.total_s = since(t0);
+    return r;
+  }
+  if (first->success || options.pan_fallback_candidates <= 0 || photo_bgr.empty()) return *first;
+  // The fallback: the best places of the rotation search within a few
+  // degrees of the pan angle, each registered as if its pan had been
+  // given, and the best placed of all kept (better_placed), with the gate's
+  // rig trusted about the pan angle given, not the one found.
+  auto label = [](const char* what, double pan) {
+    char s[64];
+    std::snprintf(s, sizeof s, "%s, pan %.1f deg", what, pan);
+    return std::string(s);
+  };
+  std::vector<RegistrationReport::Candidate> weighed{candidate_of(*first, label("given", pan_deg))};
+  // All on the columns the registrations from the window's two ends work
+  // on (each place's own lies between): the result depends on what those
+  // hold alone, as the first's on its window (the daemon registers a photo
+  // once the lines cover the reach, docs/daemon.md).
+  cv::Range cols(0, scan.cols);
+  if (options.window_margin >= 0) {
+    cols = placement_columns(scan, first->placement.transform, options.window_margin);
+    for (const double end : {-1.0, 1.0})
+      if (const auto p = predict_placement(scan, photo_bgr.size(), focal_px, mount,
+                                           pan_deg + end * options.pan_fallback_window_deg)) {
+        const cv::Range c = placement_columns(scan, p->transform, options.window_margin);
+        cols = cv::Range(std::min(cols.start, c.start), std::max(cols.end, c.end));
+      }
+  }
+  const Scan window = scan.columns(cols.start, cols.size());
+  RegistrationReport best = std::move(*first);
+  const Eigen::Matrix3d given = camera_from_laser(pan_deg, mount).linear();
+  RegistrationOptions o = options;
+  o.pan_fallback_candidates = 0;
+  // Rotations a tilt apart give one pan, and a pan tried twice gives the
+  // same registration: the places kept are half a degree apart at least.
+  std::vector<double> tried{pan_deg};
+  for (const Eigen::Matrix3d& R :
+       search_rotations(window, photo_bgr, focal_px, 3 * options.pan_fallback_candidates + 3, mount,
+                        PanWindow{pan_deg, options.pan_fallback_window_deg})) {
+    if (int(tried.size()) > options.pan_fallback_candidates) break;
+    const double pan = pan_of_rotation(R, mount);
+    if (std::ranges::any_of(tried, [&](double t) { return pan_apart(t, pan) < 0.5; })) continue;
+    tried.push_back(pan);
+    std::optional<RegistrationReport> r = from_pan(pan, o, window, cols.start);
+    if (!r) continue;
+    if (r->camera) {
+      r->turn_from_rig_deg =
+          Eigen::AngleAxisd(r->camera->R * given.transpose()).angle() * 180 / std::numbers::pi;
+      if (r->success && r->turn_from_rig_deg > o.gate_max_turn_from_rig_deg) {
+        r->success = false;
+        r->reason = "the camera is turned " + std::to_string(r->turn_from_rig_deg) +
+                    " deg from where the rig's mount points it at the pan angle given (gate " +
+                    std::to_string(o.gate_max_turn_from_rig_deg) + " deg)";
+      }
+    }
+    weighed.push_back(candidate_of(*r, label("rotation search", pan)));
+    if (better_placed(*r, best)) {
+      best = std::move(*r);
+      if (best.success && best.mean_edge_after_px >= 0 && best.mean_edge_after_px < 0.5) break;
+    }
+  }
+  best.candidates = std::move(weighed);
+  best.times.total_s = since(t0);  // every registration's
+  return best;
 }
 
 namespace {
@@ -2039,9 +2167,7 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
   local.transform.rect_centre.x -= cols.start;
   RegistrationReport rep =
       register_photo_on(scan.columns(cols.start, cols.size()), photo_bgr, local, opt, intrinsics);
-  rep.placement.transform.rect_centre.x += cols.start;
-  rep.rescale.transform.rect_centre.x += cols.start;
-  for (Match& m : rep.matches) m.reflectance.x += cols.start;
+  move_columns(rep, cols.start);
   return rep;
 }
 

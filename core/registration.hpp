@@ -129,6 +129,14 @@ struct RegistrationOptions {
   // 1 px with the search as a fallback only, 42 and 25 weighed.
   bool pose_search_compare = true;
   PoseSearchOptions pose_search;
+  // Beyond the paper: with a pan angle given (register_photo_at_pan), a
+  // photo that fails the gate from the rig's camera there is registered
+  // again from this many of the rotation search's best places within
+  // pan_fallback_window_deg of the pan (0: no fallback). The planar
+  // rescaling and the pose search start from one place; a degree or two
+  // away the same pipeline often converges where it did not.
+  int pan_fallback_candidates = 3;
+  double pan_fallback_window_deg = 6;
   double gate_median_edge_px =
       4.0;  // success needs the median edge distance below this (reflectance px)
   int gate_min_inliers = 15;
@@ -251,9 +259,15 @@ std::optional<Placement> placement_of_camera(const Scan& scan, cv::Size photo_si
 // parallax); the refinement then turns each of the best cells (twice
 // `candidates`, 20 at least) a few degrees any way, as a mount's tolerance
 // needs, and the best `candidates` distinct ones after it are returned.
+// With `near` as well as the mount: only the pans within its half width of
+// its pan angle, every degree (and places 2.5 degrees apart distinct).
+struct PanWindow {
+  double pan_deg = 0, half_width_deg = 6;
+};
 std::vector<Eigen::Matrix3d> search_rotations(const Scan& scan, const cv::Mat& photo_bgr,
                                               double focal_px, int candidates,
-                                              const std::optional<CameraMount>& mount = {});
+                                              const std::optional<CameraMount>& mount = {},
+                                              const std::optional<PanWindow>& near = {});
 // The photo's area found by a coarse search over the whole panorama: the
 // best `candidates` distinct places (field of view 40-70 degrees unless the
 // focal length is known, upright or turned 90 degrees), each refined by the
@@ -270,6 +284,23 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
                                   const Placement& placement,
                                   const RegistrationOptions& options = {},
                                   const std::optional<TsaiCamera>& intrinsics = std::nullopt);
+
+// `prior` with the rotation and centre of the rig's camera at the pan angle
+// (the mount's offset turned with the head), the centre within the sigma.
+CameraPrior prior_at_pan(CameraPrior prior, double pan_deg, const CameraMount& mount,
+                         double centre_sigma_m);
+
+// With the pan angle given and the rig's mount: registered from the rig's
+// camera at the pan (its placement, and the camera as the prior, its centre
+// within options.mount_centre_sigma_m); `focal_px` is the rig's lens. If
+// that fails the gate, the fallback (pan_fallback_candidates) registers the
+// rotation search's best places near the pan and keeps the best of those
+// that pass (better_placed), with the gate's turn measured from the rig's
+// camera at the pan given. The report's `candidates` are then each place's.
+RegistrationReport register_photo_at_pan(
+    const Scan& scan, const cv::Mat& photo_bgr, double pan_deg, const CameraMount& mount,
+    double focal_px, const RegistrationOptions& options = {},
+    const std::optional<TsaiCamera>& intrinsics = std::nullopt);
 
 // Of two registrations of one photo from different places, whether `a` is
 // the better: one that passed the gate beats one that failed it, and then

@@ -67,8 +67,12 @@ Processor::Processor(const RigConfig& rig, std::string session_dir, const Proces
   const double half_view_deg = std::atan(across / 2 / rig.camera.focal_px) * 180 / M_PI;
   half_fov_deg_ = half_view_deg + std::abs(rig.mount.yaw_deg);
   // The registration works on the columns of the view widened on each side
-  // (RegistrationOptions::window_margin): those must all be there.
-  window_deg_ = 2 * half_view_deg * std::max(0.0, RegistrationOptions{}.window_margin);
+  // (RegistrationOptions::window_margin), and when that fails the gate, on
+  // those of views up to pan_fallback_window_deg further on
+  // (register_photo_at_pan): those must all be there.
+  const RegistrationOptions ro;
+  window_deg_ = 2 * half_view_deg * std::max(0.0, ro.window_margin) +
+                (ro.pan_fallback_candidates > 0 ? ro.pan_fallback_window_deg : 0);
   std::error_code ec;
   fs::create_directories(preview_dir(), ec);
   for (int i = 0; i < std::max(1, o_.workers); ++i) workers_.emplace_back([this] { worker(); });

@@ -115,38 +115,37 @@ Result<RegistrationReport> register_prepared(const Scan& scan, const PreparedPho
     place = Placement{PlanarTransform::from_rect(*in.rect, photo->bgr.size(), -roll), "rect"};
   }
   const std::optional<double> pan = pan_of(*photo, in);
-  if (!place && pan) {
+  if (pan) {
     if (!rig)
       return fail(ErrorCode::kInvalidInput,
                   "--pan-deg needs --config (the rig's nominal mount and lens)");
-    place = predict_placement(scan, photo->bgr.size(), rig->camera.focal_px, rig->mount, *pan);
-    if (!place)
+    if (!place &&
+        !predict_placement(scan, photo->bgr.size(), rig->camera.focal_px, rig->mount, *pan))
       return fail(ErrorCode::kInvalidInput, "cannot predict the photo's area from the pan angle");
   }
 
   RegistrationOptions ropt;
   if (rig) {
-    // The rig's description: the lens, and where the mount puts the camera.
+    // The rig's description: the lens, and with a pan angle the camera
+    // where the mount puts it there (register_photo_at_pan does that
+    // without a rectangle).
     CameraPrior prior;
     prior.focal_px = rig->camera.focal_px;
-    if (pan) {
-      const Eigen::Isometry3d pose = camera_from_laser(*pan, rig->mount);
-      prior.rotation = pose.linear();
-      prior.centre_laser = -pose.linear().transpose() * pose.translation();
-      prior.centre_sigma_m = 0.05;
-    } else {
+    if (pan && place) {
+      prior = prior_at_pan(prior, *pan, rig->mount, ropt.mount_centre_sigma_m);
+    } else if (!pan) {
       prior.centre_laser = Eigen::Vector3d::Zero();
       prior.centre_sigma_m = std::max(0.1, rig->mount.offset_m.norm());
       ropt.mount = rig->mount;  // the search turns the camera with the head
     }
     ropt.tsai.prior = prior;
   }
+  if (place) return register_photo(scan, photo->bgr, *place, ropt, intrinsics);
+  if (pan)
+    return register_photo_at_pan(scan, photo->bgr, *pan, rig->mount, rig->camera.focal_px, ropt,
+                                 intrinsics);
   // Without a rectangle or a pan angle: search the panorama.
-  const RegistrationReport rep = place
-                                     ? register_photo(scan, photo->bgr, *place, ropt, intrinsics)
-                                     : register_photo_anywhere(scan, photo->bgr, ropt, intrinsics);
-
-  return rep;
+  return register_photo_anywhere(scan, photo->bgr, ropt, intrinsics);
 }
 
 }  // namespace

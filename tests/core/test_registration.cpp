@@ -544,6 +544,65 @@ TEST_F(Registration, WithTheMountKnownTheSearchTurnsTheCameraWithTheHead) {
   }
 }
 
+// With a pan angle given, a photo that passes from the rig's camera there
+// is not registered again; one that fails is, from the rotation search's
+// places near the pan, and the best placed of all is kept.
+TEST_F(Registration, APhotoThatFailsFromItsPanIsRegisteredAgainFromPlacesNearIt) {
+  const sim::Station& st = *station_;
+  const sim::Shot& shot = st.shots[1];
+  const double f = st.nominal.camera.focal_px;
+  RegistrationOptions ro = with_lens_prior(st);
+  const RegistrationReport passed =
+      register_photo_at_pan(st.scan, shot.image, shot.pan_deg, st.nominal.mount, f, ro);
+  EXPECT_TRUE(passed.success) << passed.reason;
+  ASSERT_TRUE(passed.camera);
+  EXPECT_LT(median_error(st.scan, shot.truth, *passed.camera), 2.0);
+  EXPECT_EQ(passed.placement.source, "pan");
+  for (const auto& c : passed.candidates)
+    EXPECT_TRUE(c.source == "planar" || c.source == "pose search") << c.source;
+  // A gate nothing passes: every place is registered and weighed.
+  ro.gate_min_inliers = 100000;
+  const RegistrationReport failed =
+      register_photo_at_pan(st.scan, shot.image, shot.pan_deg, st.nominal.mount, f, ro);
+  EXPECT_FALSE(failed.success);
+  ASSERT_GE(failed.candidates.size(), 2u);
+  EXPECT_LE(failed.candidates.size(), size_t(1 + ro.pan_fallback_candidates));
+  char given[64];
+  std::snprintf(given, sizeof given, "given, pan %.1f deg", shot.pan_deg);
+  EXPECT_EQ(failed.candidates[0].source, given);
+  double sharpest = -1;
+  for (size_t i = 0; i < failed.candidates.size(); ++i) {
+    const auto& c = failed.candidates[i];
+    sharpest = std::max(sharpest, c.edge_contrast);
+    if (i == 0) continue;
+    double pan = 0;
+    ASSERT_EQ(std::sscanf(c.source.c_str(), "rotation search, pan %lf deg", &pan), 1) << c.source;
+    // Within the window, give or take the search's refinement of a degree
+    // or two; the turn is measured from the rig's camera at the pan given.
+    EXPECT_LT(std::abs(std::remainder(pan - shot.pan_deg, 360.0)), ro.pan_fallback_window_deg + 3)
+        << c.source;
+    ASSERT_TRUE(c.camera);
+    EXPECT_NEAR(
+        c.turn_from_rig_deg,
+        Eigen::AngleAxisd(c.camera->R *
+                          camera_from_laser(shot.pan_deg, st.nominal.mount).linear().transpose())
+                .angle() *
+            180 / CV_PI,
+        1e-9);
+  }
+  EXPECT_EQ(failed.edge_contrast, sharpest) << "the sharpest fit of those that failed";
+  ASSERT_TRUE(failed.camera);
+  EXPECT_LT(median_error(st.scan, shot.truth, *failed.camera), 2.0)
+      << "every place near the right pan registers the photo; the gate alone refused it";
+  // Without the fallback, the failure is the first registration's.
+  ro.pan_fallback_candidates = 0;
+  const RegistrationReport alone =
+      register_photo_at_pan(st.scan, shot.image, shot.pan_deg, st.nominal.mount, f, ro);
+  EXPECT_FALSE(alone.success);
+  for (const auto& c : alone.candidates)
+    EXPECT_TRUE(c.source == "planar" || c.source == "pose search") << c.source;
+}
+
 TEST(BetterPlaced, AGatePassBeatsAFailAndThenTheSharperFitWins) {
   RegistrationReport passed, dense, sharp, none;
   passed.success = true;

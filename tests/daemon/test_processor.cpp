@@ -67,10 +67,12 @@ TEST(Processor, APhotoIsRegisteredOnceTheLinesCoverItsViewAndTheMargin) {
   proc.photo_taken(0, pan, photo);
   proc.photo_missed(1, "camera: no frame");
   // The nominal camera's half field of view across the lines, the window
-  // the registration works on beyond it, and the margin.
+  // the registration works on beyond it (and its fallback's views further
+  // on), and the margin.
   const double view =
       std::atan(st.nominal.camera.width / 2.0 / st.nominal.camera.focal_px) * 180 / M_PI;
-  const double half = view * (1 + 2 * RegistrationOptions{}.window_margin);
+  const RegistrationOptions ro;
+  const double half = view * (1 + 2 * ro.window_margin) + ro.pan_fallback_window_deg;
   std::map<uint32_t, ScanLine> lines;  // also for the offline registration below
   for (int c = 0; c < st.scan.cols; ++c) lines[uint32_t(c)] = line_of(st.scan, c);
   int first_registering = -1;
@@ -134,17 +136,20 @@ TEST(Processor, APhotoIsRegisteredOnceTheLinesCoverItsViewAndTheMargin) {
   fs::remove_all(dir);
 }
 
-// Station 1003 at the paper's resolution: photo 0 fails alone (bench/, pan
-// mode, and here), 1 passes. The first photo that passes founds a rig
+// Station 1003 at the paper's resolution: photo 9 fails alone, far off
+// (`scanrig process --no-session` on `scanrig-sim station --seed 1003`:
+// its cameras are no better than themselves turned), and of 10 and 11 one
+// at least passes. The first photo that passes founds a rig
 // (SessionRigOptions::lone_trusted_shot); the one that failed before is
-// then placed by it at once, the later ones (2-4) as they come, each also
-// registered alone for the shot it gives the rig; at the end every photo
-// is placed by the final rig, refined on all their edges.
+// then placed by it at once, the later one as it comes, also registered
+// alone for the shot it gives the rig; at the end every photo is placed by
+// the final rig, refined on all their edges.
 TEST(Processor, OnceAPhotoPassesTheRestArePlacedByTheSessionsRig) {
   sim::StationOptions so;
   so.seed = 1003;
   so.photos = 12;
-  so.only_photos = {0, 1, 2, 3, 4};
+  constexpr int kFirst = 9, kLast = 11;  // the photos given, in order
+  so.only_photos = {9, 10, 11};
   const sim::Station st = sim::simulate_station(so);
   const fs::path dir = fs::temp_directory_path() / ("processor-rig-" + std::to_string(::getpid()));
   fs::remove_all(dir);
@@ -154,7 +159,7 @@ TEST(Processor, OnceAPhotoPassesTheRestArePlacedByTheSessionsRig) {
   Processor proc(st.nominal, dir.string(), po);
   proc.plan(st.nominal.plan.pan_deg);
   for (int k = 0; k < 12; ++k) {
-    if (k > 4) {
+    if (k < kFirst || k > kLast) {
       proc.photo_missed(k, "not in this test");
       continue;
     }
@@ -164,24 +169,23 @@ TEST(Processor, OnceAPhotoPassesTheRestArePlacedByTheSessionsRig) {
   }
   for (int c = 0; c < st.scan.cols; ++c) proc.add_line(line_of(st.scan, c));
   proc.scan_complete();
-  wait_idle(proc, 600s);  // five registrations; under ASan each takes many seconds
+  wait_idle(proc, 600s);  // three registrations; under ASan each takes many seconds
   auto photos = proc.photos();
   int by_rig = 0;
-  for (int k = 0; k < 5; ++k) {
+  for (int k = kFirst; k <= kLast; ++k) {
     ASSERT_EQ(photos[k].state, PhotoState::kRegistered) << "photo " << k << ": " << photos[k].note;
     by_rig += photos[k].by_rig;
   }
-  // Before the final pass: photo 1 alone (there was no rig before it);
-  // photo 0, which failed alone before there was a rig, placed by the one
-  // photo 1 founded, and in the preview; the others placed as they came.
-  EXPECT_FALSE(photos[1].by_rig);
-  EXPECT_TRUE(photos[0].by_rig);
-  EXPECT_GE(photos[0].preview_latency_s, 0) << "photo 0 is in the preview";
-  EXPECT_EQ(by_rig, 4);
+  // Before the final pass: one photo alone (there was no rig before it);
+  // photo 9, which failed alone before there was a rig, placed by the one
+  // that photo founded, and in the preview; the other placed as it came.
+  EXPECT_TRUE(photos[9].by_rig);
+  EXPECT_GE(photos[9].preview_latency_s, 0) << "photo 9 is in the preview";
+  EXPECT_EQ(by_rig, kLast - kFirst);
   // Every photo gave the rig its shot, those it placed too: the rig is
-  // no longer the one photo 1 founded alone.
+  // no longer the one photo founded alone.
   const auto rig = proc.status()["session_rig"];
-  EXPECT_EQ(rig["shots"], 5) << rig.dump();
+  EXPECT_EQ(rig["shots"], kLast - kFirst + 1) << rig.dump();
   EXPECT_EQ(rig["founded_by_one_photo"], false) << rig.dump();
   EXPECT_GE(rig["fitted_to"].get<int>(), 3) << rig.dump();
 
@@ -189,17 +193,18 @@ TEST(Processor, OnceAPhotoPassesTheRestArePlacedByTheSessionsRig) {
   wait_idle(proc, 600s);
   const auto out = proc.final_outputs();
   ASSERT_TRUE(out && out->ok);
-  EXPECT_EQ(out->registered, 5);
+  EXPECT_EQ(out->registered, kLast - kFirst + 1);
   photos = proc.photos();
   const auto status = proc.status();
-  for (int k = 0; k < 5; ++k) {
+  for (int k = kFirst; k <= kLast; ++k) {
     EXPECT_TRUE(photos[k].by_rig) << "photo " << k;
     EXPECT_EQ(status["photos"][k]["placed_by"], "session rig");
     ASSERT_TRUE(photos[k].camera);
     EXPECT_LT(sim::median_error_px(st.scan, st.shots[k].truth, *photos[k].camera), 2.0)
         << "photo " << k;
     // Its registration folder holds the camera it has now.
-    const std::string report = dir / "registration" / ("0" + std::to_string(k)) / "report.json";
+    const std::string nn = (k < 10 ? "0" : "") + std::to_string(k);
+    const std::string report = dir / "registration" / nn / "report.json";
     ASSERT_TRUE(fs::exists(report));
     std::ifstream f(report);
     const auto j = nlohmann::json::parse(f);
