@@ -422,10 +422,10 @@ namespace {
 struct ReflectanceEdgeMaps {
   cv::Mat edges, gx, gy, mag;  // Canny and the smoothed gradient
   // Cells of the large regions with no return (the sky, mostly; also
-  // glass): the outlines of what stands against them are edges too. An
-  // outline that is no edge in the photo (ground beyond the range, a dark
-  // patch that lost its returns) costs the edge fit's cap, like any edge the
-  // photo lacks.
+  // glass): the outlines of what stands against them are edges too. The
+  // ground's far edge is left out (edge_points_3d); another outline that is
+  // no edge in the photo (a dark patch that lost its returns) costs the
+  // edge fit's cap, like any edge the photo lacks.
   cv::Mat open;
 };
 ReflectanceEdgeMaps reflectance_edge_maps(const cv::Mat& refl8) {
@@ -497,12 +497,19 @@ std::vector<Eigen::Vector3d> edge_points_3d(const Scan& scan, const ReflectanceE
   // unit step in the grid): its point is the surface extrapolated half a
   // cell outward, and with `along`, that point moved by the surface's step
   // `side` (a unit step along the outline).
-  auto add_outline = [&](int r, int c, cv::Point2d inward, cv::Point2d side) {
+  auto add_outline = [&](int r, int c, cv::Point2d inward, cv::Point2d side, bool open_side) {
     Eigen::Vector3d X_in;
     if (!cell_point_at(scan, {c + inward.x, r + inward.y}, X_in)) return;
     const Eigen::Vector3d X0 = point_of(scan, r, c);
     const Eigen::Vector3d step = X0 - X_in;             // one cell outward on the surface
     if (step.norm() > 0.05 * X0.norm() + 0.05) return;  // not one surface
+    // The far edge of the ground: a surface below the scanner running away
+    // from it about level, whose returns ended at grazing incidence. The
+    // ground goes on beyond it in the photo, to the horizon: where the
+    // scan lost it is no edge (z is up, docs/architecture.md).
+    if (open_side && X0.z() < 0 && step.dot(X0.normalized()) > 0.9 * step.norm() &&
+        std::abs(step.z()) < 0.25 * step.norm())
+      return;
     out.push_back(X0 + 0.5 * step);
     if (along) {
       Eigen::Vector3d Y_in;
@@ -526,7 +533,7 @@ std::vector<Eigen::Vector3d> edge_points_3d(const Scan& scan, const ReflectanceE
         const double n = std::hypot(gx.at<float>(r, c), gy.at<float>(r, c));
         if (n < 1e-6) continue;
         const double nx = gx.at<float>(r, c) / n, ny = gy.at<float>(r, c) / n;
-        add_outline(r, c, {nx, ny}, {-ny, nx});
+        add_outline(r, c, {nx, ny}, {-ny, nx}, true);
       }
   // Occluding contours: a valid cell whose neighbour lies well behind it
   // (a depth jump, not one surface). Its near side is the outline of a
@@ -551,7 +558,7 @@ std::vector<Eigen::Vector3d> edge_points_3d(const Scan& scan, const ReflectanceE
       const double n = std::hypot(ox, oy);
       if (n < 0.5) continue;
       const double nx = ox / n, ny = oy / n;
-      add_outline(r, c, {-nx, -ny}, {-ny, nx});
+      add_outline(r, c, {-nx, -ny}, {-ny, nx}, false);
     }
   return out;
 }

@@ -372,6 +372,52 @@ TEST(EdgeFitObjective, TakesTheNearSideOfADepthJump) {
   for (const Eigen::Vector3d& X : objective.points()) EXPECT_NEAR(X.norm(), 30, 1.0);
 }
 
+// Level ground 1.5 m below the scanner whose returns end 13 m out (where a
+// real scanner's fade at grazing incidence), and a wall 8 m away rising
+// above the scanner, both against the sky. The wall's top is an outline the
+// camera sees; the ground's far edge is not (the ground goes on beyond it
+// in the photo), and is left out.
+TEST(EdgeFitObjective, LeavesOutTheFarEdgeOfTheGround) {
+  constexpr double kDeg = M_PI / 180;
+  const int rows = 200, cols = 600;
+  Scan scan = Scan::allocate(rows, cols);
+  for (int r = 0; r < rows; ++r)
+    for (int c = 0; c < cols; ++c) {
+      const double az = (60 - 0.2 * c) * kDeg, el = (20 - 0.2 * r) * kDeg;
+      scan.azimuth_rad(r, c) = float(az);
+      scan.elevation_rad(r, c) = float(el);
+      const Eigen::Vector3d d(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az),
+                              std::sin(el));
+      double t = -1;
+      if (std::abs(az) < 10 * kDeg && 8 / d.x() * d.z() < 1)
+        t = 8 / d.x();  // the wall, x = 8 m, up to 1 m above the scanner
+      else if (d.z() < 0 && -1.5 / d.z() * std::hypot(d.x(), d.y()) < 13)
+        t = -1.5 / d.z();  // the ground
+      if (t < 0) continue;
+      const Eigen::Vector3d X = t * d;
+      scan.xyz_m(r, c) = cv::Vec3f(float(X.x()), float(X.y()), float(X.z()));
+      scan.range_m(r, c) = float(t);
+      scan.reflectance(r, c) = 0.5f;
+      scan.valid(r, c) = 1;
+    }
+  TsaiCamera cam;  // looking along the laser's x axis, as the hill's
+  cam.width = 640;
+  cam.height = 480;
+  cam.f = 800;
+  cam.cx = 319.5;
+  cam.cy = 239.5;
+  cam.R << 0, -1, 0, 0, 0, -1, 1, 0, 0;
+  const cv::Mat photo(cam.height, cam.width, CV_8UC3, cv::Scalar(128, 128, 128));
+  const EdgeFitObjective objective(scan, photo, cam);
+  int far_ground = 0, wall_top = 0;
+  for (const Eigen::Vector3d& X : objective.points()) {
+    far_ground += X.z() < -1.2 && std::hypot(X.x(), X.y()) > 12;
+    wall_top += X.z() > 0.8;
+  }
+  EXPECT_GT(wall_top, 20);
+  EXPECT_EQ(far_ground, 0);
+}
+
 TEST_F(Registration, WeighsThePlanarAndThePoseSearchCamerasAndKeepsTheCloserFit) {
   const sim::Station& st = *station_;
   for (int k : {1, 2}) {
