@@ -606,10 +606,13 @@ class DaemonImpl final : public Daemon {
       }
     }
     if (retaking) return;
+    // The lines on disk first; the last photos then register while
+    // nothing else runs, and scan.ptx is written once they are in the
+    // preview (writing it took the cores from them: rig_bench).
     if (!finished_session_) {
       finished_session_ = true;
       std::lock_guard lock(session_m_);
-      if (auto r = session_->finish(); !r) {
+      if (auto r = session_->sync_lines(); !r) {
         spdlog::error("session {}: {}", session_->info().id, r.error().message);
         error_ = r.error().message;
       }
@@ -620,6 +623,13 @@ class DaemonImpl final : public Daemon {
       if (processor_->busy()) {
         std::this_thread::sleep_for(50ms);
         return;
+      }
+      {
+        std::lock_guard lock(session_m_);
+        if (auto r = session_->finish(); !r) {
+          spdlog::error("session {}: {}", session_->info().id, r.error().message);
+          error_ = r.error().message;
+        }
       }
       final_queued_ = true;
       processor_->write_final();

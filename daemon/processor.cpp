@@ -73,6 +73,9 @@ Processor::Processor(const RigConfig& rig, std::string session_dir, const Proces
   const RegistrationOptions ro;
   window_deg_ = 2 * half_view_deg * std::max(0.0, ro.window_margin) +
                 (ro.pan_fallback_candidates > 0 ? ro.pan_fallback_window_deg : 0);
+  const ScannerConfig& sc = rig.scanner;
+  last_line_deg_ =
+      sc.azimuth_start_deg + sc.azimuth_span_deg * (sc.columns - 1.0) / std::max(1, sc.columns);
   std::error_code ec;
   fs::create_directories(preview_dir(), ec);
   for (int i = 0; i < std::max(1, o_.workers); ++i) workers_.emplace_back([this] { worker(); });
@@ -83,6 +86,7 @@ Processor::~Processor() {
     std::lock_guard lock(m_);
     stopping_ = true;
     jobs_.clear();
+    background_.clear();
   }
   cv_.notify_all();
   for (auto& t : workers_) t.join();
@@ -137,7 +141,9 @@ void Processor::scan_complete() {
 }
 
 bool Processor::covered_locked(const PhotoProgress& p) const {
-  return complete_ || max_angle_deg_ >= p.pan_deg + half_fov_deg_ + window_deg_ + o_.margin_deg;
+  return complete_ ||
+         max_angle_deg_ >=
+             std::min(p.pan_deg + half_fov_deg_ + window_deg_ + o_.margin_deg, last_line_deg_);
 }
 
 void Processor::dispatch_locked() {
@@ -158,7 +164,7 @@ void Processor::write_final() {
 
 bool Processor::busy() const {
   std::lock_guard lock(m_);
-  return running_ > 0 || !jobs_.empty();
+  return running_ > 0 || !jobs_.empty() || !background_.empty();
 }
 
 void Processor::worker() {
@@ -166,10 +172,11 @@ void Processor::worker() {
     std::function<void()> job;
     {
       std::unique_lock lock(m_);
-      cv_.wait(lock, [&] { return stopping_ || !jobs_.empty(); });
+      cv_.wait(lock, [&] { return stopping_ || !jobs_.empty() || !background_.empty(); });
       if (stopping_) return;
-      job = std::move(jobs_.front());
-      jobs_.pop_front();
+      auto& from = jobs_.empty() ? background_ : jobs_;
+      job = std::move(from.front());
+      from.pop_front();
       ++running_;
     }
     job();
@@ -278,7 +285,7 @@ void Processor::register_photo_now(int index, int attempt, bool rig_only) {
         // alone as well, after its placement is in the preview.
         if (rig_now->lone_shot && !rig_only) {
           std::lock_guard lock(m_);
-          jobs_.push_back([this, index, attempt] { shot_job(index, attempt); });
+          background_.push_back([this, index, attempt] { shot_job(index, attempt); });
           cv_.notify_all();
         }
       } else {

@@ -124,12 +124,18 @@ class Processor {
   ProcessorOptions o_;
   double half_fov_deg_ = 30;
   double window_deg_ = 0;  // the registration's window beyond the view
+  // The frame's last line: a photo whose reach lies beyond it is covered
+  // once the lines get there, before the frame is finished and stored.
+  double last_line_deg_ = 360;
 
   mutable std::mutex m_;  // photos_, jobs_, state
   std::condition_variable cv_;
   std::vector<PhotoProgress> photos_;
   std::map<int, Clock::time_point> covered_at_;
   std::deque<std::function<void()>> jobs_;
+  // Photos registered alone for the shot they give the rig (shot_job):
+  // taken only when no photo waits for its place in the preview.
+  std::deque<std::function<void()>> background_;
   int running_ = 0;
   bool stopping_ = false, complete_ = false;
   double max_angle_deg_ = -1e9;

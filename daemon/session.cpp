@@ -277,6 +277,11 @@ Result<void> Session::add_photo(const SessionPhoto& p, const cv::Mat& bgr) {
   return record_photo(p);
 }
 
+Result<void> Session::sync_lines() {
+  if (log_) return log_->sync();
+  return {};
+}
+
 Result<void> Session::finish() {
   if (log_)
     if (auto r = log_->sync(); !r) return r;

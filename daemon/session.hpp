@@ -71,6 +71,8 @@ class Session {
   static Result<void> write_photo(const std::string& dir, const SessionPhoto& photo,
                                   const cv::Mat& bgr);
   Result<void> record_photo(const SessionPhoto& photo);
+  // The lines stored so far, on disk (fsync), whatever the policy.
+  Result<void> sync_lines();
   // Writes scan.ptx and marks the session finished.
   Result<void> finish();
 
