@@ -293,6 +293,18 @@ struct HillScene {
   TsaiCamera truth;
   cv::Mat photo;
 };
+// A 640 x 480 camera at the scanner's centre looking along the laser's x
+// axis; its x runs clockwise.
+TsaiCamera looking_along_x() {
+  TsaiCamera c;
+  c.width = 640;
+  c.height = 480;
+  c.f = 800;
+  c.cx = 319.5;
+  c.cy = 239.5;
+  c.R << 0, -1, 0, 0, 0, -1, 1, 0, 0;
+  return c;
+}
 HillScene hill_scene(double background_m) {
   constexpr double kDeg = M_PI / 180;
   const int rows = 200, cols = 600;
@@ -315,14 +327,8 @@ HillScene hill_scene(double background_m) {
       h.scan.reflectance(r, c) = 0.5f;
       h.scan.valid(r, c) = 1;
     }
-  // The camera looks along the laser's x axis; its x runs clockwise.
-  TsaiCamera& truth = h.truth;
-  truth.width = 640;
-  truth.height = 480;
-  truth.f = 800;
-  truth.cx = 319.5;
-  truth.cy = 239.5;
-  truth.R << 0, -1, 0, 0, 0, -1, 1, 0, 0;
+  h.truth = looking_along_x();
+  const TsaiCamera& truth = h.truth;
   h.photo = cv::Mat(truth.height, truth.width, CV_8UC3);
   for (int v = 0; v < h.photo.rows; ++v)
     for (int u = 0; u < h.photo.cols; ++u) {
@@ -400,13 +406,7 @@ TEST(EdgeFitObjective, LeavesOutTheFarEdgeOfTheGround) {
       scan.reflectance(r, c) = 0.5f;
       scan.valid(r, c) = 1;
     }
-  TsaiCamera cam;  // looking along the laser's x axis, as the hill's
-  cam.width = 640;
-  cam.height = 480;
-  cam.f = 800;
-  cam.cx = 319.5;
-  cam.cy = 239.5;
-  cam.R << 0, -1, 0, 0, 0, -1, 1, 0, 0;
+  const TsaiCamera cam = looking_along_x();
   const cv::Mat photo(cam.height, cam.width, CV_8UC3, cv::Scalar(128, 128, 128));
   const EdgeFitObjective objective(scan, photo, cam);
   int far_ground = 0, wall_top = 0;
