@@ -606,9 +606,9 @@ class DaemonImpl final : public Daemon {
       }
     }
     if (retaking) return;
-    // The lines on disk first; the last photos then register while
-    // nothing else runs, and scan.ptx is written once they are in the
-    // preview (writing it took the cores from them: rig_bench).
+    // The lines on disk first; the last photos then register, and
+    // scan.ptx (seconds of formatting on this thread) is written once the
+    // processor is idle, before the final texture.
     if (!finished_session_) {
       finished_session_ = true;
       std::lock_guard lock(session_m_);

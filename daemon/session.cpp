@@ -283,8 +283,7 @@ Result<void> Session::sync_lines() {
 }
 
 Result<void> Session::finish() {
-  if (log_)
-    if (auto r = log_->sync(); !r) return r;
+  if (auto r = sync_lines(); !r) return r;
   const Scan scan = scan_from_lines(lines_, info_.points, info_.lines);
   if (auto r = write_ptx(info_.dir + "/scan.ptx", {scan}); !r) return r;
   info_.state = SessionState::kFinished;
