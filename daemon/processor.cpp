@@ -69,10 +69,11 @@ Processor::Processor(const RigConfig& rig, std::string session_dir, const Proces
   // The registration works on the columns of the view widened on each side
   // (RegistrationOptions::window_margin), and when that fails the gate, on
   // those of views up to pan_fallback_window_deg further on
-  // (register_photo_at_pan): those must all be there.
+  // (register_photo_at_pan): those must all be there. The session rig's
+  // check of a photo at its camera needs the first only.
   const RegistrationOptions ro;
-  window_deg_ = 2 * half_view_deg * std::max(0.0, ro.window_margin) +
-                (ro.pan_fallback_candidates > 0 ? ro.pan_fallback_window_deg : 0);
+  window_deg_ = 2 * half_view_deg * std::max(0.0, ro.window_margin);
+  fallback_deg_ = ro.pan_fallback_candidates > 0 ? ro.pan_fallback_window_deg : 0;
   const ScannerConfig& sc = rig.scanner;
   last_line_deg_ =
       sc.azimuth_start_deg + sc.azimuth_span_deg * (sc.columns - 1.0) / std::max(1, sc.columns);
@@ -124,6 +125,7 @@ void Processor::photo_taken(int index, double pan_deg, const std::string& path) 
   p.note.clear();
   ++p.attempt;
   covered_at_.erase(index);
+  full_reach_.erase(index);
   dispatch_locked();
 }
 
@@ -140,10 +142,14 @@ void Processor::scan_complete() {
   dispatch_locked();
 }
 
+double Processor::reach_locked(const PhotoProgress& p) const {
+  const bool by_rig = rig_fitted_ && !full_reach_.contains(p.index);
+  const double beyond = window_deg_ + (by_rig ? 0 : fallback_deg_) + o_.margin_deg;
+  return std::min(p.pan_deg + half_fov_deg_ + beyond, last_line_deg_);
+}
+
 bool Processor::covered_locked(const PhotoProgress& p) const {
-  return complete_ ||
-         max_angle_deg_ >=
-             std::min(p.pan_deg + half_fov_deg_ + window_deg_ + o_.margin_deg, last_line_deg_);
+  return complete_ || max_angle_deg_ >= reach_locked(p);
 }
 
 void Processor::dispatch_locked() {
@@ -293,6 +299,16 @@ void Processor::register_photo_now(int index, int attempt, bool rig_only) {
       }
     }
     if (!rep && rig_only) return;  // no rig, or one it disagrees with: its failure stands
+    if (!rep && rig_now) {
+      // Dispatched for the rig's check, it is registered alone: once the
+      // lines cover that registration's whole reach (at once if they do).
+      std::lock_guard lock(m_);
+      if (photos_[size_t(index)].attempt == attempt && full_reach_.insert(index).second) {
+        photos_[size_t(index)].state = PhotoState::kTaken;
+        dispatch_locked();
+        return;
+      }
+    }
     if (!rep) {
       version = 0;
       auto r = register_with_rig(lines_so_far, *photo, in);
@@ -424,6 +440,7 @@ bool Processor::learn_from(int index, int attempt, const Scan& scan,
     if (generation != shots_generation_) return false;  // a later photo's fit has more to go on
     if (!fitted && !session_rig_) return false;
     session_rig_ = std::move(fitted);
+    rig_fitted_ = session_rig_.has_value();
     version = ++rig_version_;
     if (!session_rig_) return false;
   }
@@ -482,6 +499,7 @@ void Processor::place_by_final_rig(const Scan& scan) {
     std::lock_guard lock(rig_m_);
     if (rig->edge_photos > 0) {
       session_rig_ = rig;
+      rig_fitted_ = true;
       ++rig_version_;
     }
     version = rig_version_;

@@ -8,6 +8,7 @@
 // files: it never waits for a worker. Photos wait on disk, not in memory.
 #pragma once
 
+#include <atomic>
 #include <chrono>
 #include <condition_variable>
 #include <deque>
@@ -16,6 +17,7 @@
 #include <mutex>
 #include <nlohmann/json.hpp>
 #include <optional>
+#include <set>
 #include <string>
 #include <thread>
 #include <vector>
@@ -99,6 +101,10 @@ class Processor {
  private:
   using Clock = std::chrono::steady_clock;
   void dispatch_locked();
+  // Where the lines must reach before a photo is registered: its view,
+  // the registration's window and the margin, and, unless the session's
+  // rig will place it, the reach of the registration's fallback.
+  double reach_locked(const PhotoProgress& p) const;
   bool covered_locked(const PhotoProgress& p) const;
   // These two catch what the others throw. rig_only: a photo that failed,
   // placed by a newer rig if it agrees with it, else left as it was.
@@ -123,7 +129,8 @@ class Processor {
   std::string dir_;
   ProcessorOptions o_;
   double half_fov_deg_ = 30;
-  double window_deg_ = 0;  // the registration's window beyond the view
+  double window_deg_ = 0;    // the registration's window beyond the view
+  double fallback_deg_ = 0;  // and its fallback's views beyond that
   // The frame's last line: a photo whose reach lies beyond it is covered
   // once the lines get there, before the frame is finished and stored.
   double last_line_deg_ = 360;
@@ -132,6 +139,9 @@ class Processor {
   std::condition_variable cv_;
   std::vector<PhotoProgress> photos_;
   std::map<int, Clock::time_point> covered_at_;
+  // Photos the rig refused: they wait for the whole reach of a
+  // registration alone (until retaken).
+  std::set<int> full_reach_;
   std::deque<std::function<void()>> jobs_;
   // Photos registered alone for the shot they give the rig (shot_job):
   // taken only when no photo waits for its place in the preview.
@@ -151,6 +161,7 @@ class Processor {
   std::map<int, HeadShot> own_shots_;
   std::map<int, RegistrationReport> own_reports_;
   std::optional<SessionRig> session_rig_;
+  std::atomic<bool> rig_fitted_ = false;  // session_rig_ holds one; read under m_ without rig_m_
   int rig_version_ = 0;
   int shots_generation_ = 0;  // own_shots_ changes; a fit of an older set is dropped
   std::map<int, int> placed_with_;

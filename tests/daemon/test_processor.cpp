@@ -136,6 +136,85 @@ TEST(Processor, APhotoIsRegisteredOnceTheLinesCoverItsViewAndTheMargin) {
   fs::remove_all(dir);
 }
 
+// With a session's rig, a photo is dispatched once the lines cover its
+// view, the registration's window and the margin: the rig's check at its
+// camera needs no more. One the rig refuses (here a blank photo) goes back
+// to wait for the reach of a registration alone, its fallback's views too.
+TEST(Processor, WithARigAPhotoWaitsOnlyForTheLinesItsCheckNeeds) {
+  sim::StationOptions so;
+  so.seed = 2;  // photo 1 passes alone (at HEAD also seeds 1, 3 and 6, not 4 and 5)
+  so.photos = 6;
+  so.scanner.rows = 222;
+  so.scanner.columns = 925;
+  so.scanner.azimuth_span_deg = 166.5;
+  so.only_photos = {1, 2};  // photo 0's window begins before the frame
+  const sim::Station st = sim::simulate_station(so);
+  const fs::path dir =
+      fs::temp_directory_path() / ("processor-reach-" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir / "photos");
+  ProcessorOptions po;
+  Processor proc(st.nominal, dir.string(), po);
+  proc.plan(st.nominal.plan.pan_deg);
+  std::vector<double> pan(4);
+  for (int k = 0; k < 6; ++k) {
+    if (k < 1 || k > 3) {
+      proc.photo_missed(k, "not in this test");
+      continue;
+    }
+    const cv::Mat image = k < 3 ? st.shots[k].image
+                                : cv::Mat(st.shots[1].image.size(), CV_8UC3, cv::Scalar::all(128));
+    const std::string photo = (dir / "photos" / (std::to_string(k) + ".png")).string();
+    ASSERT_TRUE(cv::imwrite(photo, image));
+    pan[size_t(k)] = k < 3 ? st.shots[k].pan_deg : st.nominal.plan.pan_deg[3];
+    proc.photo_taken(k, pan[size_t(k)], photo);
+  }
+  const double view =
+      std::atan(st.nominal.camera.width / 2.0 / st.nominal.camera.focal_px) * 180 / M_PI;
+  const RegistrationOptions ro;
+  const double check = view * (1 + 2 * ro.window_margin) + po.margin_deg;
+  const double alone = check + ro.pan_fallback_window_deg;
+  int c = 0;
+  // Feeds the lines below `deg`; photo `waiting` (if any) must wait meanwhile.
+  const auto feed_to = [&](double deg, int waiting) {
+    for (; c < st.scan.cols; ++c) {
+      const ScanLine l = line_of(st.scan, c);
+      if (l.frame_angle_deg >= deg) break;
+      proc.add_line(l);
+      if (waiting >= 0) {
+        ASSERT_EQ(proc.photos()[size_t(waiting)].state, PhotoState::kTaken) << "line " << c;
+      }
+    }
+  };
+  // Photo 1, registered alone, founds the rig.
+  feed_to(pan[1] + alone, 1);
+  feed_to(pan[1] + alone + 1, -1);
+  wait_idle(proc);
+  ASSERT_EQ(proc.photos()[1].state, PhotoState::kRegistered) << proc.photos()[1].note;
+  ASSERT_TRUE(proc.status()["session_rig"]["fitted"].get<bool>());
+  // Photo 2 is placed by it before the lines reach what it would need alone.
+  feed_to(pan[2] + check, 2);
+  feed_to(pan[2] + check + 1, -1);
+  ASSERT_LT(check + 1, alone);
+  wait_idle(proc);
+  EXPECT_EQ(proc.photos()[2].state, PhotoState::kRegistered) << proc.photos()[2].note;
+  EXPECT_TRUE(proc.photos()[2].by_rig);
+  // The blank photo: refused by the rig, it waits for the rest of its reach.
+  feed_to(pan[3] + check, 3);
+  feed_to(pan[3] + check + 1, -1);
+  wait_idle(proc);
+  EXPECT_EQ(proc.photos()[3].state, PhotoState::kTaken);
+  feed_to(pan[3] + alone, 3);
+  feed_to(1e9, -1);
+  proc.scan_complete();
+  wait_idle(proc);
+  const PhotoProgress p3 = proc.photos()[3];
+  EXPECT_EQ(p3.state, PhotoState::kFailed);
+  EXPECT_FALSE(p3.note.empty());
+  EXPECT_TRUE(fs::exists(dir / "registration" / "03" / "report.json"));
+  fs::remove_all(dir);
+}
+
 // Station 1003 at the paper's resolution: photo 9 fails alone, far off
 // (`scanrig process --no-session` on `scanrig-sim station --seed 1003`:
 // its cameras are no better than themselves turned), and of 10 and 11 one
