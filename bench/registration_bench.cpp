@@ -8,12 +8,14 @@
 //                           [--first-seed S] [--real DIR|none]
 //                           [--scanner lms-z210|multibeam] [--threads N]
 //                           [--edge-prior-weight W] [--iterations N] [--candidates N]
-//                           [--pan-fallback N]
+//                           [--pan-fallback N] [--scene laboratory|farmhouse]
 // --iterations: section 5's rounds at most (RegistrationOptions::max_iterations).
 // --candidates: the places register_photo_anywhere registers in the none modes (6).
 // --pan-fallback: the places near the pan angle register_photo_at_pan
 // registers when the pan mode's photo fails the gate
 // (RegistrationOptions::pan_fallback_candidates, 3; 0: off).
+// --scene: only the stations of the range in that scene (a station's scene
+// follows its seed, below).
 // --scanner multibeam: a 64-row spinning lidar over outdoor scenes with its
 // rig's camera and the lens given (--intrinsics), as its own table.
 // --real: a real frame (scan.ptx, image.png, gt.json) registered with its
@@ -168,6 +170,7 @@ int main(int argc, char** argv) {
   int max_iterations = RegistrationOptions{}.max_iterations;           // --iterations N
   int candidates = 6;  // --candidates N: places the none modes register
   int pan_fallback = RegistrationOptions{}.pan_fallback_candidates;  // --pan-fallback N
+  std::string only_scene;  // --scene laboratory|farmhouse: the stations of the range in it
   for (int i = 1; i < argc; ++i) {
     const bool has_value = i + 1 < argc;
     if (!std::strcmp(argv[i], "--diagnose"))
@@ -196,6 +199,9 @@ int main(int argc, char** argv) {
       pan_fallback = std::max(0, std::atoi(argv[++i]));
     else if (has_value && !std::strcmp(argv[i], "--threads"))
       threads = std::max(0, std::atoi(argv[++i]));
+    else if (has_value && !std::strcmp(argv[i], "--scene") &&
+             (!std::strcmp(argv[i + 1], "laboratory") || !std::strcmp(argv[i + 1], "farmhouse")))
+      only_scene = argv[++i];
     else if (has_value && !std::strcmp(argv[i], "--ransac"))
       paper_ransac = !std::strcmp(argv[++i], "paper");
     else {
@@ -232,6 +238,9 @@ int main(int argc, char** argv) {
     so.mount = idx % 4 == 1   ? sim::MountKind::kPortrait
                : idx % 4 == 3 ? sim::MountKind::kSideways
                               : sim::MountKind::kLandscape;
+    if (!only_scene.empty() && !multibeam &&
+        only_scene != (so.scene == sim::SceneKind::kFarmhouse ? "farmhouse" : "laboratory"))
+      continue;
     if (multibeam) {  // outdoors, a landscape camera fixed beside the lidar
       so.scene = sim::SceneKind::kFarmhouse;
       so.mount = sim::MountKind::kLandscape;
@@ -240,7 +249,7 @@ int main(int argc, char** argv) {
       so.multibeam_camera = true;
     }
     const sim::Station st = sim::simulate_station(so);
-    if (k == 0) {
+    if (scan_size.empty()) {
       scan_size = cv::Size(st.scan.cols, st.scan.rows);
       photo_size = st.shots.front().image.size();
     }
