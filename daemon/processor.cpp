@@ -51,6 +51,14 @@ Result<void> replace_png(const std::string& path, const cv::Mat& img) {
 // shadow beams of cells at its border, and the layer's own one-cell rim.
 constexpr int kPreviewMarginColumns = 8;
 
+// What the registration of a photo at that pan angle is given: the rig.
+RegisterInputs inputs_at(const RigConfig& rig, double pan_deg) {
+  RegisterInputs in;
+  in.rig = rig;
+  in.pan_deg = pan_deg;
+  return in;
+}
+
 double since(std::chrono::steady_clock::time_point t) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
 }
@@ -231,9 +239,7 @@ void Processor::shot_job(int index, int attempt) {
     auto photo = read_photo(path);
     if (!photo) return;
     const Scan lines_so_far = snapshot(true);
-    RegisterInputs in;
-    in.rig = rig_;
-    in.pan_deg = pan;
+    const RegisterInputs in = inputs_at(rig_, pan);
     if (auto r = register_with_rig(lines_so_far, *photo, in))
       learn_from(index, attempt, lines_so_far, *r);
   } catch (const std::exception&) {  // no shot from it; its placement stands
@@ -264,9 +270,7 @@ void Processor::register_photo_now(int index, int attempt, bool rig_only) {
   const std::string out_dir = dir_ + "/registration/" + name;
   const Scan lines_so_far = snapshot(true);
   auto photo = read_photo(p.path);
-  RegisterInputs in;
-  in.rig = rig_;
-  in.pan_deg = p.pan_deg;
+  const RegisterInputs in = inputs_at(rig_, p.pan_deg);
   std::optional<RegistrationReport> rep;
   std::string problem;
   int version = 0;  // of the rig that placed it; 0: registered alone
@@ -505,13 +509,11 @@ void Processor::place_by_final_rig(const Scan& scan) {
     version = rig_version_;
     placed = placed_with_;
   }
-  RegisterInputs in;
-  in.rig = rig_;
   for (const Settled& s : settled) {
     const PhotoProgress& p = s.progress;
     if (p.by_rig && placed[p.index] == version) continue;  // this rig placed it already
     const Photo* photo = &s.photo;
-    in.pan_deg = p.pan_deg;
+    const RegisterInputs in = inputs_at(rig_, p.pan_deg);
     RegistrationReport rep;
     if (const auto it = own.find(p.index); it != own.end()) {
       rep = it->second;
