@@ -3,12 +3,16 @@
 // session mode (the pan mode, then every photo placed by the rig fitted to
 // the station's registered photos: core/session_rig.hpp), with the
 // per-stage times at the paper's resolution. Prints a table, writes JSON.
-// Usage: registration_bench [--stations N] [--photos K] [--modes rect,pan,none,none-lens,session]
+// Usage: registration_bench [--stations N] [--photos K] [--modes
+// rect,pan,none,none-lens,session,bias]
 //                           [--ransac ours|paper] [--json FILE] [--diagnose]
 //                           [--first-seed S] [--real DIR|none]
 //                           [--scanner lms-z210|multibeam] [--threads N]
 //                           [--edge-prior-weight W] [--iterations N] [--candidates N]
 //                           [--pan-fallback N] [--scene laboratory|farmhouse]
+// The bias mode: the final edge refinement started from the best Tsai
+// camera for the true lens, and how far from the truth it ends (the floor
+// its objective puts under the registration's precision).
 // --iterations: section 5's rounds at most (RegistrationOptions::max_iterations).
 // --candidates: the places register_photo_anywhere registers in the none modes (6).
 // --pan-fallback: the places near the pan angle register_photo_at_pan
@@ -318,6 +322,29 @@ int main(int argc, char** argv) {
     for (int p = 0; p < photos; ++p) {
       const sim::Shot& shot = st.shots[p];
       for (const std::string& mode : run_modes) {
+        if (mode == "bias") {
+          // The edge refinement's bias: from the best Tsai camera for the
+          // true lens (a fraction of a pixel from the truth), where the
+          // pan mode's final refinement takes it, with its prior (the
+          // rig's camera at the pan angle, the lens's focal length).
+          Sample s;
+          const auto t0 = std::chrono::steady_clock::now();
+          const RegistrationOptions ro;
+          CameraPrior lens;
+          lens.focal_px = st.nominal.camera.focal_px;
+          const EdgeRefinement e = refine_on_edges(
+              st.scan, shot.image, from_opencv(shot.truth).camera, true,
+              prior_at_pan(lens, shot.pan_deg, st.nominal.mount, ro.mount_centre_sigma_m),
+              edge_prior_weight);
+          s.times.edge_refine_s = s.times.total_s =
+              std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+          s.success = e.message == "ok";
+          s.reason = e.message;
+          s.edge_mean = e.mean_after_px;
+          score(st.scan, shot.truth, e.camera, s);
+          record(mode, p, s);
+          continue;
+        }
         std::optional<Placement> place;
         RegistrationOptions ro;
         ro.edge_prior_weight = edge_prior_weight;
