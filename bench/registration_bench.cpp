@@ -3,8 +3,8 @@
 // session mode (the pan mode, then every photo placed by the rig fitted to
 // the station's registered photos: core/session_rig.hpp), with the
 // per-stage times at the paper's resolution. Prints a table, writes JSON.
-// Usage: registration_bench [--stations N] [--photos K] [--modes
-// rect,pan,none,none-lens,session,bias]
+// Usage: registration_bench [--stations N] [--photos K]
+//                           [--modes rect,pan,none,none-lens,session,bias]
 //                           [--ransac ours|paper] [--json FILE] [--diagnose]
 //                           [--first-seed S] [--real DIR|none]
 //                           [--scanner lms-z210|multibeam] [--threads N]
