@@ -144,6 +144,21 @@ Eigen::Matrix3d so3_left_jacobian(const Eigen::Vector3d& w) {
          (a - std::sin(a)) / (a * a * a) * W * W;
 }
 
+Eigen::Matrix3d view_rotation(const TsaiCamera& cam) {
+  const Eigen::Vector2d centre((cam.width - 1) / 2.0, (cam.height - 1) / 2.0);
+  const Eigen::Vector2d xu = cam.undistorted_sensor(centre);
+  const Eigen::Vector3d ray = Eigen::Vector3d(xu.x(), xu.y(), cam.f).normalized();
+  // The shortest turn that takes the ray to the optical axis.
+  const Eigen::Matrix3d q =
+      Eigen::Quaterniond::FromTwoVectors(ray, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  return q * cam.R;
+}
+
+double view_turn_deg(const TsaiCamera& cam, const Eigen::Matrix3d& centred_rotation) {
+  return Eigen::AngleAxisd(view_rotation(cam) * centred_rotation.transpose()).angle() * 180 /
+         std::numbers::pi;
+}
+
 Eigen::Vector2d TsaiCamera::undistorted_sensor(const Eigen::Vector2d& px) const {
   const double xd = (px.x() - cx) / sx, yd = px.y() - cy;
   const double k = 1 + kappa1 * (xd * xd + yd * yd);

@@ -78,6 +78,14 @@ Eigen::Matrix3d so3_exp(const Eigen::Vector3d& w);
 // A point u = exp(w) R0 X moves by -[u]x J_l(w) dw, for the refinements that
 // turn a camera by exp(w) from where they started.
 Eigen::Matrix3d so3_left_jacobian(const Eigen::Vector3d& w);
+// Where the photo looks, as a rotation (camera_from_laser): R turned so that
+// its optical axis is the ray through the photo's centre pixel. A principal
+// point off the centre and a rotation can trade for one another; this does
+// not move when they do, so a turn measured with it is the view's.
+Eigen::Matrix3d view_rotation(const TsaiCamera& cam);
+// The angle in degrees between the views of a camera and of a rotation whose
+// principal point is the photo's centre (a rig's prediction).
+double view_turn_deg(const TsaiCamera& cam, const Eigen::Matrix3d& centred_rotation);
 
 struct OpenCvExport {
   OpenCvCamera camera;

@@ -793,7 +793,14 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv:
   const double r2 =
       0.25 * (double(photo_bgr.cols) * photo_bgr.cols + double(photo_bgr.rows) * photo_bgr.rows);
   // Parameters: a rotation vector applied before R, a change of T, the log
-  // of the focal length's change and the change of kappa1.
+  // of the focal length's change, the change of kappa1 and, last, the
+  // principal point's shift. The principal point moves where the focal
+  // length does and a prior holds it: Tsai's full calibration puts it 20 px
+  // off on a few noisy matches, and the rotation cannot make up for it over
+  // a scene of several depths. Its prior is the photo's centre within this
+  // fraction of the photo's width (docs/registration.md, step 6).
+  const double pp_sigma = refine_focal && prior && prior_weight > 0 ? 0.015 : 0;
+  const bool refine_pp = pp_sigma > 0;
   auto camera_at = [&](const Eigen::VectorXd& x) {
     TsaiCamera c = cam;
     c.R = so3_exp(x.head<3>()) * cam.R;
@@ -802,12 +809,16 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv:
     // kappa1 as the relative change of the radius at the photo's half
     // diagonal (kappa1 r^2), which is of the order of the other parameters.
     if (refine_kappa) c.kappa1 = cam.kappa1 + x(refine_focal ? 7 : 6) / r2;
+    if (refine_pp) {
+      c.cx = cam.cx + x(x.size() - 2);
+      c.cy = cam.cy + x(x.size() - 1);
+    }
     return c;
   };
   auto cost_of = [&](const TsaiCamera& c, double cap) {
     return mean_oriented_distance(oe, edges, c, cap);
   };
-  Eigen::VectorXd x = Eigen::VectorXd::Zero(6 + refine_focal + refine_kappa);
+  Eigen::VectorXd x = Eigen::VectorXd::Zero(6 + refine_focal + refine_kappa + 2 * refine_pp);
   out.mean_before_px = cost_of(cam, 2 * ppc);
   // Coarse to fine: a wide cap pulls from further, a narrow one ignores
   // edges that only one of the two images has.
@@ -817,7 +828,8 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv:
   const double pw = prior ? prior_weight * ppc * std::sqrt(double(X.size())) : 0;
   const bool centre_prior = pw > 0 && prior->centre_laser && prior->centre_sigma_m > 0;
   const bool focal_prior = pw > 0 && refine_focal && prior->focal_px && prior->focal_sigma_rel > 0;
-  const Eigen::Index n_prior = 3 * centre_prior + focal_prior;
+  const bool pp_prior = pw > 0 && refine_pp;
+  const Eigen::Index n_prior = 3 * centre_prior + focal_prior + 2 * pp_prior;
   auto prior_residuals = [&](const TsaiCamera& c) {
     Eigen::VectorXd r(n_prior);
     Eigen::Index k = 0;
@@ -826,7 +838,12 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv:
       r.segment<3>(k) = pw * off / prior->centre_sigma_m;
       k += 3;
     }
-    if (focal_prior) r(k) = pw * std::log(c.f / *prior->focal_px) / prior->focal_sigma_rel;
+    if (focal_prior) r(k++) = pw * std::log(c.f / *prior->focal_px) / prior->focal_sigma_rel;
+    if (pp_prior) {
+      const double sigma = pp_sigma * photo_bgr.cols;
+      r(k++) = pw * (c.cx - (photo_bgr.cols - 1) / 2.0) / sigma;
+      r(k++) = pw * (c.cy - (photo_bgr.rows - 1) / 2.0) / sigma;
+    }
     return r;
   };
   const Eigen::Index n_edges = Eigen::Index(X.size());
@@ -859,6 +876,10 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv:
         Eigen::Index k = 6;
         if (refine_focal) J(i, k++) = grad.dot(p->d_log_f);
         if (refine_kappa) J(i, k) = grad.dot(p->d_kappa1) / r2;
+        if (refine_pp) {  // the pixel moves with the principal point
+          J(i, xx.size() - 2) = grad.x();
+          J(i, xx.size() - 1) = grad.y();
+        }
       }
       forward_differences([&](const Eigen::VectorXd& v) { return prior_residuals(camera_at(v)); },
                           xx, r.tail(n_prior), J, n_edges);
@@ -1602,8 +1623,7 @@ RegistrationReport register_photo_at_pan(const Scan& scan, const cv::Mat& photo_
     std::optional<RegistrationReport> r = from_pan(pan, o, window, cols.start);
     if (!r) continue;
     if (r->camera) {
-      r->turn_from_rig_deg =
-          Eigen::AngleAxisd(r->camera->R * given.transpose()).angle() * 180 / std::numbers::pi;
+      r->turn_from_rig_deg = view_turn_deg(*r->camera, given);
       if (r->success && r->turn_from_rig_deg > o.gate_max_turn_from_rig_deg) {
         r->success = false;
         r->reason = "the camera is turned " + std::to_string(r->turn_from_rig_deg) +
@@ -1810,9 +1830,7 @@ void finish_from_camera(const Scan& scan, const cv::Mat& refl8, const cv::Mat& v
   rep.exported = to_opencv(cam);
   rep.median_edge_after_px = med;
   rep.mean_edge_after_px = agree.mean_capped;
-  if (rig_rotation)
-    rep.turn_from_rig_deg =
-        Eigen::AngleAxisd(cam.R * rig_rotation->transpose()).angle() * 180 / std::numbers::pi;
+  if (rig_rotation) rep.turn_from_rig_deg = view_turn_deg(cam, *rig_rotation);
   {
     std::vector<Correspondence> in;
     for (size_t i = 0; i < final_pts.size(); ++i)
@@ -1831,12 +1849,19 @@ void finish_from_camera(const Scan& scan, const cv::Mat& refl8, const cv::Mat& v
     }
   }
   // 5. Quality gate.
+  const double side = std::max(photo_bgr.cols, photo_bgr.rows);
+  const double pp_offset =
+      std::hypot(cam.cx - (photo_bgr.cols - 1) / 2.0, cam.cy - (photo_bgr.rows - 1) / 2.0);
   if (med < 0) {
     rep.reason = "no edges to compare after calibration";
   } else if (rep.turn_from_rig_deg > o.gate_max_turn_from_rig_deg) {
     rep.reason = "the camera is turned " + std::to_string(rep.turn_from_rig_deg) +
                  " deg from where the rig's mount points it (gate " +
                  std::to_string(o.gate_max_turn_from_rig_deg) + " deg)";
+  } else if (!intrinsics && pp_offset > o.gate_max_principal_offset * side) {
+    rep.reason = "the principal point is " + std::to_string(pp_offset) +
+                 " px from the photo's centre (gate " +
+                 std::to_string(o.gate_max_principal_offset * side) + " px)";
   } else if (rep.inliers < o.gate_min_inliers) {
     rep.reason = "too few inliers (" + std::to_string(rep.inliers) + " < " +
                  std::to_string(o.gate_min_inliers) + ")";

@@ -159,6 +159,12 @@ struct RegistrationOptions {
   // about x and y) trusts it. Measured: a planar camera 6.7 degrees off the
   // truth passed the other checks (bench, station 1005).
   double gate_max_turn_from_rig_deg = 5.0;
+  // The principal point a calibration found (without --intrinsics) must lie
+  // within this fraction of the photo's larger side from its centre. Lenses
+  // put it within a percent or two (the real frame's: 1.3 %); measured,
+  // right cameras within 2.3 % (the simulator's lenses within 10 px, 0.7 %)
+  // and cameras tens of pixels off the truth up to 5 % (bench, pan mode).
+  double gate_max_principal_offset = 0.04;
 };
 
 // Where the photo is expected in the reflectance image.
@@ -375,7 +381,8 @@ struct EdgeRefinement {
   std::string message;
 };
 // With a prior, its centre and focal length hold with `prior_weight`
-// (RegistrationOptions::edge_prior_weight).
+// (RegistrationOptions::edge_prior_weight); with a prior and the focal
+// length, the principal point is refined too, held at the photo's centre.
 EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& camera,
                                bool refine_focal, const std::optional<CameraPrior>& prior = {},
                                double prior_weight = 0);

@@ -148,6 +148,12 @@ Result<RegistrationReport> register_prepared(const Scan& scan, const PreparedPho
   return register_photo_anywhere(scan, photo->bgr, ropt, intrinsics);
 }
 
+// The principal point from the photo's centre, in pixels; null without a
+// camera.
+nlohmann::json principal_offset_json(const std::optional<TsaiCamera>& cam) {
+  if (!cam) return nullptr;
+  return {cam->cx - (cam->width - 1) / 2.0, cam->cy - (cam->height - 1) / 2.0};
+}
 }  // namespace
 
 Result<RegistrationReport> register_with_rig(const Scan& scan, const Photo& photo,
@@ -256,6 +262,7 @@ Result<void> write_registration(const Scan& scan, const Photo& photo_in, const R
   j["inlier_coverage"] = rep.inlier_coverage;
   j["edge_contrast"] = rep.edge_contrast;
   if (rep.turn_from_rig_deg >= 0) j["turn_from_rig_deg"] = rep.turn_from_rig_deg;
+  j["principal_offset_px"] = principal_offset_json(rep.camera);
   nlohmann::json its = nlohmann::json::array();
   for (const auto& it : rep.iterations)
     its.push_back({{"matches", it.matches},
@@ -330,7 +337,8 @@ nlohmann::json candidate_json(const RegistrationReport::Candidate& c) {
           {"edge_contrast", c.edge_contrast},
           {"mean_edge_px", c.mean_edge_px},
           {"edge_fit_px", c.edge_fit_px},
-          {"turn_from_rig_deg", c.turn_from_rig_deg}};
+          {"turn_from_rig_deg", c.turn_from_rig_deg},
+          {"principal_offset_px", principal_offset_json(c.camera)}};
 }
 
 int run_register(const RegisterArgs& a, std::ostream& out, std::ostream& err) {

@@ -186,6 +186,34 @@ TEST(So3, TheLeftJacobianCarriesAChangeOfTheRotationVector) {
   }
 }
 
+// The view is where the photo's centre pixel looks: a principal point off
+// the centre turns it as much as the rotation would, and the two cancel.
+TEST(TsaiCamera, TheViewIsTheRayThroughThePhotosCentre) {
+  std::mt19937 g(7);
+  for (int i = 0; i < 20; ++i) {
+    TsaiCamera t = random_tsai(g, 1600, 1200);
+    const Eigen::Vector2d centre(799.5, 599.5);
+    const Eigen::Vector2d xu = t.undistorted_sensor(centre);
+    const Eigen::Vector3d ray = t.R.transpose() * Eigen::Vector3d(xu.x(), xu.y(), t.f).normalized();
+    const Eigen::Matrix3d v = view_rotation(t);
+    EXPECT_LT((v.transpose() * Eigen::Vector3d::UnitZ() - ray).norm(), 1e-12) << i;
+    EXPECT_NEAR(view_turn_deg(t, v), 0, 1e-6);
+    // The same view from a centred principal point: the rotation alone.
+    TsaiCamera c = t;
+    c.cx = centre.x();
+    c.cy = centre.y();
+    c.R = v;
+    EXPECT_NEAR(view_turn_deg(c, v), 0, 1e-6);
+    EXPECT_LT((view_rotation(c) - v).norm(), 1e-12);
+    // The principal point moved by 1 % of the width and nothing else: the
+    // view turns by the angle of that many pixels (of width f sx) at the
+    // focal length.
+    c.cx += 16;
+    EXPECT_NEAR(view_turn_deg(c, v), std::atan(16 / (c.sx * c.f)) * 180 / std::numbers::pi, 1e-4)
+        << i;
+  }
+}
+
 TEST(CameraMount, PanTurnsClockwiseAndAnglesMeanWhatTheySay) {
   CameraMount m;
   auto axis = [](const Eigen::Isometry3d& p) { return Eigen::Vector3d(p.linear().row(2)); };

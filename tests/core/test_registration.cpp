@@ -197,6 +197,37 @@ TEST_F(Registration, RefusesACameraTurnedFarFromWhereTheRigPointsIt) {
       << rep.reason;
 }
 
+// A principal point found far from the photo's centre is a calibration
+// gone wrong (no lens puts it there); one the caller gives is not judged.
+TEST_F(Registration, RefusesAPrincipalPointFarFromThePhotosCentreUnlessGiven) {
+  const sim::Station& st = *station_;
+  const sim::Shot& shot = st.shots[1];
+  const auto place = pan_placement(st, shot);
+  ASSERT_TRUE(place);
+  RegistrationOptions ro = with_rig_prior(st, shot.pan_deg);
+  ro.pose_search_fallback = false;  // the planar camera alone
+  ro.pose_search_compare = false;
+  const RegistrationReport ok = register_photo(st.scan, shot.image, *place, ro);
+  ASSERT_TRUE(ok.success) << ok.reason;
+  ASSERT_TRUE(ok.camera);
+  const double side = std::max(shot.image.cols, shot.image.rows);
+  const double offset = std::hypot(ok.camera->cx - (shot.image.cols - 1) / 2.0,
+                                   ok.camera->cy - (shot.image.rows - 1) / 2.0);
+  EXPECT_LT(offset, ro.gate_max_principal_offset * side);
+  ASSERT_GT(offset, 1.0) << "the test needs a principal point off the centre";
+  ro.gate_max_principal_offset = 0.5 * offset / side;
+  const RegistrationReport far = register_photo(st.scan, shot.image, *place, ro);
+  EXPECT_FALSE(far.success);
+  EXPECT_NE(far.reason.find("principal point"), std::string::npos) << far.reason;
+  // The true lens given: its principal point, 0.5 px or more off the
+  // centre, is the caller's.
+  const TsaiCamera lens = from_opencv(shot.truth).camera;
+  ro.gate_max_principal_offset =
+      0.01 * std::hypot(lens.cx - (lens.width - 1) / 2.0, lens.cy - (lens.height - 1) / 2.0) / side;
+  const RegistrationReport given = register_photo(st.scan, shot.image, *place, ro, lens);
+  EXPECT_TRUE(given.success) << given.reason;
+}
+
 TEST_F(Registration, EdgeRefinementPullsAnOffCameraBackAtThePhotosResolution) {
   const sim::Station& st = *station_;
   for (int k : {1, 2}) {
@@ -461,8 +492,9 @@ TEST_F(Registration, WeighsThePlanarAndThePoseSearchCamerasAndKeepsTheCloserFit)
 // Of two cameras that fail the gate, the closer edge fit is kept, unless
 // only one of them lies within the turn from the rig's rotation that the
 // gate trusts: that one is kept, even with the farther fit. Both fail here
-// by an inlier count no photo has; station 1000's photo 1 gives a planar
-// camera with the farther fit and the smaller turn.
+// by an inlier count no photo has. The rig's rotation is then set to where
+// the farther camera looks, so that it alone is within a gate between the
+// two turns; the candidates do not depend on it.
 TEST_F(Registration, OfTwoFailingCamerasTheOneWithinTheRigsTurnIsKept) {
   const sim::Station& st = *station_;
   const sim::Shot& shot = st.shots[1];
@@ -478,10 +510,15 @@ TEST_F(Registration, OfTwoFailingCamerasTheOneWithinTheRigsTurnIsKept) {
   const bool search_closer = search.edge_fit_px < planar.edge_fit_px;
   EXPECT_EQ(both.pose_search.used, search_closer) << "both within the turn: the closer fit";
   const auto& farther = search_closer ? planar : search;
-  const auto& closer = search_closer ? search : planar;
-  ASSERT_LT(farther.turn_from_rig_deg, closer.turn_from_rig_deg)
-      << "the test needs the farther fit to be the less turned";
-  ro.gate_max_turn_from_rig_deg = 0.5 * (farther.turn_from_rig_deg + closer.turn_from_rig_deg);
+  ASSERT_TRUE(farther.camera);
+
+  ro.tsai.prior->rotation = view_rotation(*farther.camera);
+  const RegistrationReport toward = register_photo(st.scan, shot.image, *place, ro);
+  ASSERT_EQ(toward.candidates.size(), 2u);
+  const auto &f = toward.candidates[search_closer ? 0 : 1], &c = toward.candidates[search_closer];
+  ASSERT_GT(f.edge_fit_px, c.edge_fit_px) << "the same two cameras";
+  ASSERT_LT(f.turn_from_rig_deg + 0.2, c.turn_from_rig_deg);
+  ro.gate_max_turn_from_rig_deg = 0.5 * (f.turn_from_rig_deg + c.turn_from_rig_deg);
   const RegistrationReport turned = register_photo(st.scan, shot.image, *place, ro);
   ASSERT_FALSE(turned.success);
   EXPECT_EQ(turned.pose_search.used, !search_closer) << turned.reason;
@@ -630,11 +667,8 @@ TEST_F(Registration, APhotoThatFailsFromItsPanIsRegisteredAgainFromPlacesNearIt)
     ASSERT_TRUE(c.camera);
     EXPECT_NEAR(
         c.turn_from_rig_deg,
-        Eigen::AngleAxisd(c.camera->R *
-                          camera_from_laser(shot.pan_deg, st.nominal.mount).linear().transpose())
-                .angle() *
-            180 / CV_PI,
-        1e-9);
+        view_turn_deg(*c.camera, camera_from_laser(shot.pan_deg, st.nominal.mount).linear()), 1e-9)
+        << c.source;
   }
   EXPECT_EQ(failed.edge_contrast, sharpest) << "the sharpest fit of those that failed";
   ASSERT_TRUE(failed.camera);
