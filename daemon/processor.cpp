@@ -132,6 +132,7 @@ void Processor::photo_taken(int index, double pan_deg, const std::string& path) 
   p.path = path;
   p.note.clear();
   ++p.attempt;
+  p.rig_checks = 0;
   covered_at_.erase(index);
   full_reach_.erase(index);
   dispatch_locked();
@@ -287,7 +288,21 @@ void Processor::register_photo_now(int index, int attempt, bool rig_only) {
     }
     std::string rig_said;
     if (rig_now) {
+      // Requeued after this rig refused it: its answer stands.
+      std::lock_guard lock(m_);
+      if (const auto it = full_reach_.find(index); it != full_reach_.end() &&
+                                                   photos_[size_t(index)].attempt == attempt &&
+                                                   it->second.rig_version == version) {
+        rig_said = it->second.reason;
+        rig_now.reset();
+      }
+    }
+    if (rig_now) {
       RegistrationReport r = place_by_session_alone(lines_so_far, *photo, in, *rig_now);
+      {
+        std::lock_guard lock(m_);
+        if (photos_[size_t(index)].attempt == attempt) ++photos_[size_t(index)].rig_checks;
+      }
       if (r.success) {
         rep = std::move(r);
         // A rig one photo founded (SessionRigOptions::lone_trusted_shot)
@@ -307,7 +322,8 @@ void Processor::register_photo_now(int index, int attempt, bool rig_only) {
       // Dispatched for the rig's check, it is registered alone: once the
       // lines cover that registration's whole reach (at once if they do).
       std::lock_guard lock(m_);
-      if (photos_[size_t(index)].attempt == attempt && full_reach_.insert(index).second) {
+      if (photos_[size_t(index)].attempt == attempt &&
+          full_reach_.try_emplace(index, Refusal{version, rig_said}).second) {
         photos_[size_t(index)].state = PhotoState::kTaken;
         dispatch_locked();
         return;
@@ -618,6 +634,7 @@ nlohmann::json Processor::status() const {
       j["inliers"] = p.inliers;
       j["rms_px"] = p.rms_px;
       j["register_s"] = p.register_s;
+      j["rig_checks"] = p.rig_checks;
       if (p.preview_latency_s >= 0) {
         j["preview_latency_s"] = p.preview_latency_s;
         j["preview_s"] = p.preview_s;

@@ -51,6 +51,7 @@ struct PhotoProgress {
   std::optional<OpenCvCamera> camera;
   bool by_rig = false;  // the camera is the session's rig's (core/session_rig.hpp)
   int attempt = 0;      // photos taken for this index (a retake replaces the photo)
+  int rig_checks = 0;   // times the session's rig checked this photo (this attempt)
 };
 
 struct ProcessorOptions {
@@ -140,8 +141,13 @@ class Processor {
   std::vector<PhotoProgress> photos_;
   std::map<int, Clock::time_point> covered_at_;
   // Photos the rig refused: they wait for the whole reach of a
-  // registration alone (until retaken).
-  std::set<int> full_reach_;
+  // registration alone (until retaken). With the version of the rig that
+  // refused each and what it said: the same rig is not asked again.
+  struct Refusal {
+    int rig_version = 0;
+    std::string reason;
+  };
+  std::map<int, Refusal> full_reach_;
   std::deque<std::function<void()>> jobs_;
   // Photos registered alone for the shot they give the rig (shot_job):
   // taken only when no photo waits for its place in the preview.

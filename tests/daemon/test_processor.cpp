@@ -211,6 +211,9 @@ TEST(Processor, WithARigAPhotoWaitsOnlyForTheLinesItsCheckNeeds) {
   const PhotoProgress p3 = proc.photos()[3];
   EXPECT_EQ(p3.state, PhotoState::kFailed);
   EXPECT_FALSE(p3.note.empty());
+  // The rig that refused it is not asked again.
+  EXPECT_EQ(p3.rig_checks, 1);
+  EXPECT_EQ(proc.photos()[2].rig_checks, 1);
   EXPECT_TRUE(fs::exists(dir / "registration" / "03" / "report.json"));
   fs::remove_all(dir);
 }
