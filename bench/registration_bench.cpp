@@ -4,12 +4,14 @@
 // the station's registered photos: core/session_rig.hpp), with the
 // per-stage times at the paper's resolution. Prints a table, writes JSON.
 // Usage: registration_bench [--stations N] [--photos K]
-//                           [--modes rect,pan,none,none-lens,session,bias]
+//                           [--modes rect,rect-bare,pan,none,none-lens,session,bias]
 //                           [--ransac ours|paper] [--json FILE] [--diagnose]
 //                           [--first-seed S] [--real DIR|none]
 //                           [--scanner lms-z210|multibeam] [--threads N]
 //                           [--edge-prior-weight W] [--iterations N] [--candidates N]
 //                           [--pan-fallback N] [--scene laboratory|farmhouse]
+// rect-bare: the paper's setting, the rectangle and nothing else (no lens,
+// no rig: `scanrig register --rect` without --config).
 // The bias mode: the final edge refinement started from the best Tsai
 // camera for the true lens, and how far from the truth it ends (the floor
 // its objective puts under the registration's precision).
@@ -124,7 +126,8 @@ void real_rows(const std::string& dir, const std::vector<std::string>& modes, nl
   std::printf("%-5s %5s %7s %7s %7s %7s %6s  %s\n", "mode", "gate", "med px", "p95 px", "rot deg",
               "ctr m", "total", "reason");
   for (const std::string& mode : modes) {
-    if (mode == "rect" || mode == "session") continue;  // no user to draw one; one photo
+    if (mode == "rect" || mode == "rect-bare" || mode == "session")
+      continue;  // no user to draw one; one photo
     // Its rig is known by the lens and the camera's centre, not a mount's
     // orientation: the none row is the lens alone already.
     if (mode == "none-lens") continue;
@@ -360,12 +363,12 @@ int main(int argc, char** argv) {
         prior.centre_laser = Eigen::Vector3d::Zero();
         prior.centre_sigma_m = std::max(0.1, st.nominal.mount.offset_m.norm());
         std::optional<cv::Rect2d> rect;
-        if (mode == "rect") {
+        if (mode == "rect" || mode == "rect-bare") {
           rect = user_rect(st.scan, shot.truth, g);
           place = Placement{PlanarTransform::from_rect(*rect, shot.image.size(),
                                                        -st.nominal.mount.roll_deg * M_PI / 180),
                             "rect"};
-          ro.tsai.prior = prior;
+          if (mode == "rect") ro.tsai.prior = prior;
         } else if (mode == "pan") {
           // register_photo_at_pan puts the rig's camera at the pan angle
           // as the prior; the lens is the rig's.

@@ -219,11 +219,13 @@ TEST_F(Registration, RefusesAPrincipalPointFarFromThePhotosCentreUnlessGiven) {
   const RegistrationReport far = register_photo(st.scan, shot.image, *place, ro);
   EXPECT_FALSE(far.success);
   EXPECT_NE(far.reason.find("principal point"), std::string::npos) << far.reason;
-  // The true lens given: its principal point, 0.5 px or more off the
-  // centre, is the caller's.
+  // The true lens given: its principal point, off the centre by a hundred
+  // times the gate, is the caller's.
   const TsaiCamera lens = from_opencv(shot.truth).camera;
-  ro.gate_max_principal_offset =
-      0.01 * std::hypot(lens.cx - (lens.width - 1) / 2.0, lens.cy - (lens.height - 1) / 2.0) / side;
+  const double lens_offset =
+      std::hypot(lens.cx - (lens.width - 1) / 2.0, lens.cy - (lens.height - 1) / 2.0);
+  ASSERT_GT(lens_offset, 0.5);
+  ro.gate_max_principal_offset = 0.01 * lens_offset / side;
   const RegistrationReport given = register_photo(st.scan, shot.image, *place, ro, lens);
   EXPECT_TRUE(given.success) << given.reason;
 }
