@@ -145,8 +145,7 @@ Eigen::Matrix3d so3_left_jacobian(const Eigen::Vector3d& w) {
 }
 
 Eigen::Matrix3d view_rotation(const TsaiCamera& cam) {
-  const Eigen::Vector2d centre((cam.width - 1) / 2.0, (cam.height - 1) / 2.0);
-  const Eigen::Vector2d xu = cam.undistorted_sensor(centre);
+  const Eigen::Vector2d xu = cam.undistorted_sensor(cam.centre());
   const Eigen::Vector3d ray = Eigen::Vector3d(xu.x(), xu.y(), cam.f).normalized();
   // The shortest turn that takes the ray to the optical axis.
   const Eigen::Matrix3d q =

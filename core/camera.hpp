@@ -69,6 +69,9 @@ struct TsaiCamera {
   std::optional<Projection> project_camera_point(const Eigen::Vector3d& xc) const;
   // Pixel -> undistorted sensor coordinates (closed form in Tsai's model).
   Eigen::Vector2d undistorted_sensor(const Eigen::Vector2d& px) const;
+  // The photo's centre pixel, and the principal point's offset from it.
+  Eigen::Vector2d centre() const { return {(width - 1) / 2.0, (height - 1) / 2.0}; }
+  Eigen::Vector2d principal_offset() const { return Eigen::Vector2d(cx, cy) - centre(); }
 };
 
 // The rotation by the rotation vector w (angle |w| about w / |w|): how the

@@ -840,9 +840,8 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv:
     }
     if (focal_prior) r(k++) = pw * std::log(c.f / *prior->focal_px) / prior->focal_sigma_rel;
     if (pp_prior) {
-      const double sigma = pp_sigma * photo_bgr.cols;
-      r(k++) = pw * (c.cx - (photo_bgr.cols - 1) / 2.0) / sigma;
-      r(k++) = pw * (c.cy - (photo_bgr.rows - 1) / 2.0) / sigma;
+      r.segment<2>(k) = pw * c.principal_offset() / (pp_sigma * photo_bgr.cols);
+      k += 2;
     }
     return r;
   };
@@ -1850,8 +1849,7 @@ void finish_from_camera(const Scan& scan, const cv::Mat& refl8, const cv::Mat& v
   }
   // 5. Quality gate.
   const double side = std::max(photo_bgr.cols, photo_bgr.rows);
-  const double pp_offset =
-      std::hypot(cam.cx - (photo_bgr.cols - 1) / 2.0, cam.cy - (photo_bgr.rows - 1) / 2.0);
+  const double pp_offset = cam.principal_offset().norm();
   if (med < 0) {
     rep.reason = "no edges to compare after calibration";
   } else if (rep.turn_from_rig_deg > o.gate_max_turn_from_rig_deg) {

@@ -152,7 +152,8 @@ Result<RegistrationReport> register_prepared(const Scan& scan, const PreparedPho
 // camera.
 nlohmann::json principal_offset_json(const std::optional<TsaiCamera>& cam) {
   if (!cam) return nullptr;
-  return {cam->cx - (cam->width - 1) / 2.0, cam->cy - (cam->height - 1) / 2.0};
+  const Eigen::Vector2d o = cam->principal_offset();
+  return {o.x(), o.y()};
 }
 }  // namespace
 
