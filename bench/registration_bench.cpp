@@ -10,6 +10,7 @@
 //                           [--scanner lms-z210|multibeam] [--threads N]
 //                           [--edge-prior-weight W] [--iterations N] [--candidates N]
 //                           [--pan-fallback N] [--scene laboratory|farmhouse]
+//                           [--edge-threshold window|scan]
 // rect-bare: the paper's setting, the rectangle and nothing else (no lens,
 // no rig: `scanrig register --rect` without --config).
 // The bias mode: the final edge refinement started from the best Tsai
@@ -20,6 +21,9 @@
 // --pan-fallback: the places near the pan angle register_photo_at_pan
 // registers when the pan mode's photo fails the gate
 // (RegistrationOptions::pan_fallback_candidates, 3; 0: off).
+// --edge-threshold scan: the reflectance edges' threshold from the whole
+// scan (RegistrationOptions::reflectance_edge_high) instead of each
+// registration's window; rect, pan and none modes.
 // --scene: only the stations of the range in that scene (a station's scene
 // follows its seed, below).
 // --scanner multibeam: a 64-row spinning lidar over outdoor scenes with its
@@ -177,7 +181,8 @@ int main(int argc, char** argv) {
   int max_iterations = RegistrationOptions{}.max_iterations;           // --iterations N
   int candidates = 6;  // --candidates N: places the none modes register
   int pan_fallback = RegistrationOptions{}.pan_fallback_candidates;  // --pan-fallback N
-  std::string only_scene;  // --scene laboratory|farmhouse: the stations of the range in it
+  std::string only_scene;       // --scene laboratory|farmhouse: the stations of the range in it
+  bool scan_threshold = false;  // --edge-threshold scan
   for (int i = 1; i < argc; ++i) {
     const bool has_value = i + 1 < argc;
     if (!std::strcmp(argv[i], "--diagnose"))
@@ -209,6 +214,9 @@ int main(int argc, char** argv) {
     else if (has_value && !std::strcmp(argv[i], "--scene") &&
              (!std::strcmp(argv[i + 1], "laboratory") || !std::strcmp(argv[i + 1], "farmhouse")))
       only_scene = argv[++i];
+    else if (has_value && !std::strcmp(argv[i], "--edge-threshold") &&
+             (!std::strcmp(argv[i + 1], "window") || !std::strcmp(argv[i + 1], "scan")))
+      scan_threshold = !std::strcmp(argv[++i], "scan");
     else if (has_value && !std::strcmp(argv[i], "--ransac"))
       paper_ransac = !std::strcmp(argv[++i], "paper");
     else {
@@ -256,6 +264,8 @@ int main(int argc, char** argv) {
       so.multibeam_camera = true;
     }
     const sim::Station st = sim::simulate_station(so);
+    const std::optional<double> edge_high =
+        scan_threshold ? std::optional(reflectance_edge_threshold(st.scan)) : std::nullopt;
     if (scan_size.empty()) {
       scan_size = cv::Size(st.scan.cols, st.scan.rows);
       photo_size = st.shots.front().image.size();
@@ -352,6 +362,7 @@ int main(int argc, char** argv) {
         RegistrationOptions ro;
         ro.edge_prior_weight = edge_prior_weight;
         ro.max_iterations = max_iterations;
+        ro.reflectance_edge_high = edge_high;
         if (paper_ransac) {
           ro.ransac.adaptive = false;
           ro.ransac.min_trials = 5;

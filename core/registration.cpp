@@ -428,9 +428,11 @@ struct ReflectanceEdgeMaps {
   // edge fit's cap, like any edge the photo lacks.
   cv::Mat open;
 };
-ReflectanceEdgeMaps reflectance_edge_maps(const cv::Mat& refl8) {
+// `high`: the Canny threshold (RegistrationOptions::reflectance_edge_high);
+// not positive, the image's own (its strongest tenth).
+ReflectanceEdgeMaps reflectance_edge_maps(const cv::Mat& refl8, double high) {
   ReflectanceEdgeMaps m;
-  m.edges = auto_canny(refl8, 0.10, 0.5);
+  m.edges = high > 0 ? canny_at(refl8, high, 0.5) : auto_canny(refl8, 0.10, 0.5);
   smoothed_gradient(refl8, 1.2, m.gx, m.gy, m.mag);
   // feature_image leaves only the gaps of more than a cell or two black.
   cv::Mat labels, stats, centroids;
@@ -668,7 +670,11 @@ struct OrientedPhotoEdgeMap {
 // another is passed.
 class PhotoEdgeCache {
  public:
-  explicit PhotoEdgeCache(const cv::Mat& photo_bgr) : photo_(photo_bgr) {}
+  // `reflectance_high`: the reflectance edges' Canny threshold, as
+  // reflectance_edge_maps takes it.
+  explicit PhotoEdgeCache(const cv::Mat& photo_bgr, double reflectance_high = -1)
+      : photo_(photo_bgr), refl_high_(reflectance_high) {}
+  double reflectance_high() const { return refl_high_; }
   const OrientedPhotoEdgeMap& full(double pixels_per_cell) {
     // A camera whose scale is far from the one the maps were built for (a
     // wrong planar camera before the pose search's) gets its own.
@@ -690,7 +696,7 @@ class PhotoEdgeCache {
   }
   const ReflectanceEdgeMaps& reflectance(const cv::Mat& refl8) {
     if (!refl_ || refl_key_ != refl8.data || refl_size_ != refl8.size()) {
-      refl_ = reflectance_edge_maps(refl8);
+      refl_ = reflectance_edge_maps(refl8, refl_high_);
       refl_key_ = refl8.data;
       refl_size_ = refl8.size();
     }
@@ -699,6 +705,7 @@ class PhotoEdgeCache {
 
  private:
   const cv::Mat& photo_;
+  double refl_high_;
   std::optional<OrientedPhotoEdgeMap> full_;
   double full_ppc_ = 1;
   cv::Mat feature_, valid_;
@@ -892,7 +899,7 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& refl8, const cv:
   out.mean_after_px = cost_of(out.camera, 2 * ppc);
   cv::Mat m1;
   const cv::Mat r1 = reproject_channel(scan, photo_bgr, out.camera, 2, &m1);
-  out.agreement_after = edge_agreement(refl8, r1, m1 & valid);
+  out.agreement_after = edge_agreement(refl8, r1, m1 & valid, cache.reflectance_high());
   out.message = "ok";
   return out;
 }
@@ -1067,12 +1074,15 @@ cv::Mat reproject_channel(const Scan& scan, const cv::Mat& photo_bgr, const Tsai
   return out;
 }
 
-EdgeAgreement edge_agreement(const cv::Mat& refl8, const cv::Mat& other8, const cv::Mat& mask) {
+EdgeAgreement edge_agreement(const cv::Mat& refl8, const cv::Mat& other8, const cv::Mat& mask,
+                             double reflectance_high) {
   EdgeAgreement out;
   cv::Mat inner;
   cv::erode(mask, inner, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(7, 7)));
   if (cv::countNonZero(inner) < 200) return out;
-  const cv::Mat er = auto_canny(refl8, 0.10, 0.5), eo = floor_canny(other8, 0.5);
+  const cv::Mat er =
+      reflectance_high > 0 ? canny_at(refl8, reflectance_high, 0.5) : auto_canny(refl8, 0.10, 0.5);
+  const cv::Mat eo = floor_canny(other8, 0.5);
   cv::Mat eo_in = eo & inner, dist;
   if (cv::countNonZero(eo_in) < 20) return out;
   cv::distanceTransform(eo_in == 0, dist, cv::DIST_L2, cv::DIST_MASK_PRECISE);
@@ -1246,11 +1256,12 @@ std::vector<Placement> search_placements(const Scan& scan, const cv::Mat& photo_
 std::vector<Eigen::Matrix3d> search_rotations(const Scan& scan, const cv::Mat& photo_bgr,
                                               double focal_px, int candidates,
                                               const std::optional<CameraMount>& mount,
-                                              const std::optional<PanWindow>& near) {
+                                              const std::optional<PanWindow>& near,
+                                              double reflectance_high) {
   std::vector<Eigen::Matrix3d> out;
   if (scan.rows < 2 || scan.cols < 2 || focal_px <= 0 || photo_bgr.empty()) return out;
   const cv::Mat refl8 = feature_image(scan), valid = feature_mask(scan);
-  const ReflectanceEdgeMaps maps = reflectance_edge_maps(refl8);
+  const ReflectanceEdgeMaps maps = reflectance_edge_maps(refl8, reflectance_high);
   std::vector<Eigen::Vector3d> along;
   const std::vector<Eigen::Vector3d> all = edge_points_3d(scan, maps, valid, &along);
   // An even subset of the edges with a direction, each with its unit ray and
@@ -1485,7 +1496,8 @@ RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& phot
     // else the rotation and the scanner's centre).
     std::vector<double> pans;
     for (const Eigen::Matrix3d& R :
-         search_rotations(scan, photo_bgr, *focal, candidates, options.mount)) {
+         search_rotations(scan, photo_bgr, *focal, candidates, options.mount, std::nullopt,
+                          options.reflectance_edge_high.value_or(-1))) {
       if (options.mount) {
         // The rig's mount known: the pan angle the rotation implies, and
         // then the camera as the rig puts it there, exactly as a pan angle
@@ -1614,7 +1626,8 @@ RegistrationReport register_photo_at_pan(const Scan& scan, const cv::Mat& photo_
   std::vector<double> tried{pan_deg};
   for (const Eigen::Matrix3d& R :
        search_rotations(window, photo_bgr, focal_px, 3 * options.pan_fallback_candidates + 3, mount,
-                        PanWindow{pan_deg, options.pan_fallback_window_deg})) {
+                        PanWindow{pan_deg, options.pan_fallback_window_deg},
+                        options.reflectance_edge_high.value_or(-1))) {
     if (int(tried.size()) > options.pan_fallback_candidates) break;
     const double pan = pan_of_rotation(R, mount);
     if (std::ranges::any_of(tried, [&](double t) { return pan_apart(t, pan) < 0.5; })) continue;
@@ -1762,7 +1775,7 @@ void finish_from_camera(const Scan& scan, const cv::Mat& refl8, const cv::Mat& v
                         PhotoEdgeCache& cache, RegistrationReport& rep) {
   cv::Mat rmask;
   const cv::Mat first = reproject_channel(scan, photo_bgr, cam, 2, &rmask);
-  EdgeAgreement agree = edge_agreement(refl8, first, rmask & valid);
+  EdgeAgreement agree = edge_agreement(refl8, first, rmask & valid, cache.reflectance_high());
   double med = agree.median;
   rep.iterations.push_back({static_cast<int>(final_pts.size()), rep.inliers, med, true});
 
@@ -1777,7 +1790,7 @@ void finish_from_camera(const Scan& scan, const cv::Mat& refl8, const cv::Mat& v
     if (!c2.camera) break;
     cv::Mat m2;
     const cv::Mat again = reproject_channel(scan, photo_bgr, *c2.camera, 2, &m2);
-    const EdgeAgreement agree2 = edge_agreement(refl8, again, m2 & valid);
+    const EdgeAgreement agree2 = edge_agreement(refl8, again, m2 & valid, cache.reflectance_high());
     const double med2 = agree2.median;
     // The median is coarse (distances between pixels); decide on the capped mean.
     const bool better = agree2.mean_capped >= 0 &&
@@ -1924,7 +1937,7 @@ RegistrationReport register_planar(const Scan& scan, const cv::Mat& photo_bgr,
   cv::Mat wmask;
   const cv::Mat warped = warp_to_reflectance(red, T, grid, &wmask);
   cv::Mat both = wmask & valid;
-  rep.median_edge_before_px = median_edge_distance(refl8, warped, both);
+  rep.median_edge_before_px = edge_agreement(refl8, warped, both, cache.reflectance_high()).median;
   const cv::Mat g_refl = gradient_image(refl8, both), g_photo = gradient_image(warped, both);
   const auto corners = harris_corners(refl8, both, opt.match);
   rep.corners = static_cast<int>(corners.size());
@@ -2058,7 +2071,7 @@ RegistrationReport register_photo_on(const Scan& scan, const cv::Mat& photo_bgr,
                                      const std::optional<TsaiCamera>& intrinsics) {
   const auto t_all = Clock::now();
   std::optional<CameraPrior> used;
-  PhotoEdgeCache cache(photo_bgr);
+  PhotoEdgeCache cache(photo_bgr, opt.reflectance_edge_high.value_or(-1));
   RegistrationReport rep =
       register_planar(scan, photo_bgr, placement, opt, intrinsics, used, cache);
   if (photo_bgr.empty()) return rep;
@@ -2169,6 +2182,10 @@ RegistrationReport register_photo_on(const Scan& scan, const cv::Mat& photo_bgr,
 }
 
 }  // namespace
+
+double reflectance_edge_threshold(const Scan& scan) {
+  return canny_high_threshold(feature_image(scan), 0.10);
+}
 
 cv::Range placement_columns(const Scan& scan, const PlanarTransform& t, double margin) {
   double lo = 1e18, hi = -1e18;

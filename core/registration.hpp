@@ -93,6 +93,14 @@ struct RegistrationOptions {
   // what the rest of the scan held, and the daemon's partial scan and the
   // finished one registered the same photo differently (docs/registration.md).
   double window_margin = 0.15;
+  // The reflectance edges' Canny threshold (the edge fits, the pose search
+  // and the gate's edge agreement; not the rescaling's). Unset: the
+  // registered window's own, its strongest tenth of gradients, so that
+  // nothing beyond the window moves it (the daemon's lines so far and the
+  // finished scan agree). `reflectance_edge_threshold(scan)` gives the whole
+  // scan's: then an open field's grass no longer passes for edges because
+  // the window holds nothing stronger (docs/registration.md, Known limits).
+  std::optional<double> reflectance_edge_high;
   // Beyond the paper: the pose (and focal length, without given intrinsics)
   // refined on edges at the photo's resolution after section 5
   // (refine_on_edges). Kept unless the edge agreement at the scan's
@@ -267,13 +275,16 @@ std::optional<Placement> placement_of_camera(const Scan& scan, cv::Size photo_si
 // needs, and the best `candidates` distinct ones after it are returned.
 // With `near` as well as the mount: only the pans within its half width of
 // its pan angle, every degree (and places 2.5 degrees apart distinct).
+// `reflectance_high`: the reflectance edges' threshold, as
+// RegistrationOptions::reflectance_edge_high (not positive: the scan's own).
 struct PanWindow {
   double pan_deg = 0, half_width_deg = 6;
 };
 std::vector<Eigen::Matrix3d> search_rotations(const Scan& scan, const cv::Mat& photo_bgr,
                                               double focal_px, int candidates,
                                               const std::optional<CameraMount>& mount = {},
-                                              const std::optional<PanWindow>& near = {});
+                                              const std::optional<PanWindow>& near = {},
+                                              double reflectance_high = -1);
 // The photo's area found by a coarse search over the whole panorama: the
 // best `candidates` distinct places (field of view 40-70 degrees unless the
 // focal length is known, upright or turned 90 degrees), each refined by the
@@ -285,6 +296,10 @@ std::vector<Placement> search_placements(const Scan& scan, const cv::Mat& photo_
 // The scan's columns (window_margin in RegistrationOptions) a
 // registration from `placement` works on.
 cv::Range placement_columns(const Scan& scan, const PlanarTransform& placement, double margin);
+// The Canny threshold the scan's reflectance edges would have over the
+// whole scan (RegistrationOptions::reflectance_edge_high); -1 for a scan too
+// small to tell.
+double reflectance_edge_threshold(const Scan& scan);
 
 RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
                                   const Placement& placement,
@@ -360,8 +375,10 @@ std::vector<Correspondence> match_around(const Scan& scan, const cv::Mat& reflec
                                          const MatchOptions& options, cv::Rect window = {});
 cv::Rect matching_window(const cv::Mat& mask, const MatchOptions& options);
 
+// `reflectance_high`: the reflectance edges' Canny threshold; not positive,
+// the image's own (RegistrationOptions::reflectance_edge_high).
 EdgeAgreement edge_agreement(const cv::Mat& reflectance8, const cv::Mat& other8,
-                             const cv::Mat& mask);
+                             const cv::Mat& mask, double reflectance_high = -1);
 // Median distance (reflectance pixels) from the reflectance edges inside
 // `mask` to the edges of `other` (same grid); -1 with too few edges.
 double median_edge_distance(const cv::Mat& reflectance8, const cv::Mat& other8,

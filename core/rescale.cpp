@@ -58,12 +58,9 @@ Gradients smoothed_gradients(const cv::Mat& grey8) {
 // The floor of the high threshold: a step of about one grey level per pixel.
 constexpr double kCannyFloor = 8.0;
 
-}  // namespace
-
-cv::Mat auto_canny(const cv::Mat& grey8, double edge_fraction, double low_ratio) {
-  const Gradients g = smoothed_gradients(grey8);
-  // Thresholds from the image's own gradients: the strongest `edge_fraction`
-  // of the pixels seed edges, so speckle and fine texture do not.
+// The strongest `edge_fraction` of the pixels seed edges, so speckle and
+// fine texture do not; -1 for an image too small to tell.
+double high_threshold(const Gradients& g, double edge_fraction) {
   cv::Mat fx, fy, mag;
   g.gx.convertTo(fx, CV_32F);
   g.gy.convertTo(fy, CV_32F);
@@ -72,13 +69,33 @@ cv::Mat auto_canny(const cv::Mat& grey8, double edge_fraction, double low_ratio)
   v.reserve(mag.total() / 4 + 1);
   for (int r = 0; r < mag.rows; r += 2)
     for (int c = 0; c < mag.cols; c += 2) v.push_back(mag.at<float>(r, c));
-  if (v.size() < 20) return cv::Mat::zeros(grey8.size(), CV_8U);
+  if (v.size() < 20) return -1;
   const size_t k = std::min(v.size() - 1, static_cast<size_t>((1 - edge_fraction) * v.size()));
   std::nth_element(v.begin(), v.begin() + k, v.end());
-  const double high = std::max(kCannyFloor, double(v[k]));
+  return std::max(kCannyFloor, double(v[k]));
+}
+
+cv::Mat canny_of(const Gradients& g, double high, double low_ratio) {
+  if (high <= 0) return cv::Mat::zeros(g.gx.size(), CV_8U);
   cv::Mat edges;
   cv::Canny(g.gx, g.gy, edges, low_ratio * high, high, true);
   return edges;
+}
+
+}  // namespace
+
+double canny_high_threshold(const cv::Mat& grey8, double edge_fraction) {
+  return high_threshold(smoothed_gradients(grey8), edge_fraction);
+}
+
+cv::Mat canny_at(const cv::Mat& grey8, double high, double low_ratio) {
+  return canny_of(smoothed_gradients(grey8), high, low_ratio);
+}
+
+cv::Mat auto_canny(const cv::Mat& grey8, double edge_fraction, double low_ratio) {
+  // Thresholds from the image's own gradients.
+  const Gradients g = smoothed_gradients(grey8);
+  return canny_of(g, high_threshold(g, edge_fraction), low_ratio);
 }
 
 cv::Mat floor_canny(const cv::Mat& grey8, double low_ratio) {

@@ -59,6 +59,11 @@ struct RescaleResult {
 
 // Canny with thresholds from the image's own gradient statistics.
 cv::Mat auto_canny(const cv::Mat& grey8, double edge_fraction, double low_ratio);
+// auto_canny's high threshold for an image (its strongest `edge_fraction`
+// of gradients, at least the floor), and Canny at a given high threshold:
+// auto_canny(g, f, l) is canny_at(g, canny_high_threshold(g, f), l).
+double canny_high_threshold(const cv::Mat& grey8, double edge_fraction);
+cv::Mat canny_at(const cv::Mat& grey8, double high, double low_ratio);
 // Canny at auto_canny's floor (a gradient of about one grey level per
 // pixel), whatever the image holds: every edge of a smooth, resampled image.
 cv::Mat floor_canny(const cv::Mat& grey8, double low_ratio);

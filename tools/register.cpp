@@ -125,6 +125,7 @@ Result<RegistrationReport> register_prepared(const Scan& scan, const PreparedPho
   }
 
   RegistrationOptions ropt;
+  if (in.scan_edge_threshold) ropt.reflectance_edge_high = reflectance_edge_threshold(scan);
   if (rig) {
     // The rig's description: the lens, and with a pan angle the camera
     // where the mount puts it there (register_photo_at_pan does that
@@ -235,6 +236,7 @@ Result<void> write_registration(const Scan& scan, const Photo& photo_in, const R
   j["success"] = rep.success;
   j["reason"] = rep.reason;
   j["placement"] = rep.placement.source;
+  j["edge_threshold"] = in.scan_edge_threshold ? "scan" : "window";
   j["times_s"] = {{"rescaling", rep.times.rescale_s},
                   {"matching", rep.times.matching_s},
                   {"calibration", rep.times.calibration_s},
@@ -373,6 +375,7 @@ int run_register(const RegisterArgs& a, std::ostream& out, std::ostream& err) {
   in.rig = rig;
   in.intrinsics = intrinsics;
   in.pan_deg = a.pan_deg;
+  in.scan_edge_threshold = a.scan_edge_threshold;
   if (!a.rect.empty()) {
     in.rect = parse_rect(a.rect);
     if (!in.rect)

@@ -23,6 +23,7 @@ struct RegisterArgs {
   std::optional<double> pan_deg;
   std::string config, intrinsics;
   int scan_index = 0;
+  bool scan_edge_threshold = false;  // --edge-threshold scan
 };
 
 // One registration as `scanrig register` does it, on data already loaded:
@@ -39,6 +40,9 @@ struct RegisterInputs {
   // that Tsai's single radial term cannot follow is taken out of the photo
   // first; camera.yml then carries the given lens.
   std::optional<OpenCvCamera> intrinsics;
+  // The reflectance edges' threshold from the whole scan rather than the
+  // registration's window (RegistrationOptions::reflectance_edge_high).
+  bool scan_edge_threshold = false;
 };
 Result<RegistrationReport> register_with_rig(const Scan& scan, const Photo& photo,
                                              const RegisterInputs& in);

@@ -34,6 +34,12 @@ int main(int argc, char** argv) {
                   "known intrinsics (camera.yml without pose): extrinsics only");
   reg->add_option("--scan-index", ra.scan_index, "which scan of a multi-scan PTX")
       ->capture_default_str();
+  std::string edge_threshold = "window";
+  reg->add_option("--edge-threshold", edge_threshold,
+                  "the reflectance edges' threshold: from the registration's window, or from "
+                  "the whole scan")
+      ->check(CLI::IsMember({"window", "scan"}))
+      ->capture_default_str();
 
   auto* tex = app.add_subcommand(
       "texture", "re-project registered photos into the scan: texture map and textured model");
@@ -68,12 +74,19 @@ int main(int argc, char** argv) {
   proc->add_flag("!--no-session", pa.session,
                  "keep each photo's own registration (no rig fitted to the session's photos)");
 
-  CLI11_PARSE(app, argc, argv);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    // --help and --version exit 0; a bad command line is bad input (2),
+    // like a bad file, rather than CLI11's own codes.
+    return app.exit(e) == 0 ? 0 : 2;
+  }
   if (*tex) return scanrig::run_texture(ta, std::cout, std::cerr);
   if (*proc) return scanrig::run_process(pa, std::cout, std::cerr);
   if (*info) return scanrig::print_info(file, info_opt, std::cout, std::cerr);
   if (*reg) {
     if (*pan_opt) ra.pan_deg = pan;
+    ra.scan_edge_threshold = edge_threshold == "scan";
     return scanrig::run_register(ra, std::cout, std::cerr);
   }
   return 0;

@@ -139,6 +139,33 @@ TEST_F(Registration, APhotosRegistrationSeesOnlyTheColumnsAroundItsView) {
   }
 }
 
+// With the reflectance edges' threshold given (the whole scan's), the
+// window still holds everything else the registration reads: the same
+// speckle beyond it leaves the camera as it was.
+TEST_F(Registration, WithTheWholeScansEdgeThresholdOnlyTheThresholdComesFromBeyondTheWindow) {
+  const sim::Station& st = *station_;
+  const sim::Shot& shot = st.shots[1];
+  const auto place = pan_placement(st, shot);
+  ASSERT_TRUE(place);
+  RegistrationOptions ro = with_rig_prior(st, shot.pan_deg);
+  const double high = reflectance_edge_threshold(st.scan);
+  ASSERT_GT(high, 0);
+  ro.reflectance_edge_high = high;
+  const cv::Range window = placement_columns(st.scan, place->transform, ro.window_margin);
+  Scan part = st.scan;
+  part.reflectance = st.scan.reflectance.clone();
+  cv::Mat far = part.reflectance.colRange(window.end, part.cols);
+  cv::randu(far, 0.f, 1.f);
+  EXPECT_GT(reflectance_edge_threshold(part), 1.5 * high) << "speckle: the strongest gradients";
+  const RegistrationReport whole = register_photo(st.scan, shot.image, *place, ro);
+  const RegistrationReport cut = register_photo(part, shot.image, *place, ro);
+  ASSERT_TRUE(whole.camera && cut.camera);
+  EXPECT_EQ(whole.success, cut.success);
+  EXPECT_EQ(whole.camera->R, cut.camera->R);
+  EXPECT_EQ(whole.camera->T, cut.camera->T);
+  EXPECT_LT(median_error(st.scan, shot.truth, *whole.camera), 2.0);
+}
+
 // Nor does it change where the pan angle places the photo: the daemon
 // registers on the lines so far, and the finished scan must give the same
 // placement to the last bit, since the registration after it amplifies the
@@ -832,6 +859,25 @@ TEST_F(Registration, ReprojectionSkipsOnlyCellsOutsideThePhoto) {
     cv::absdiff(got, want, diff);
     EXPECT_LE(cv::norm(diff, cv::NORM_INF), 1) << "kappa1 r^2 " << k_r2;  // rounding only
   }
+}
+
+TEST(Rescale, CannyAtTheImagesOwnThresholdIsAutoCanny) {
+  cv::Mat img(120, 160, CV_8U);
+  cv::RNG rng(5);
+  rng.fill(img, cv::RNG::UNIFORM, 30, 100);
+  cv::rectangle(img, {40, 30, 60, 50}, cv::Scalar(230), cv::FILLED);
+  const double high = canny_high_threshold(img, 0.10);
+  EXPECT_GT(high, 8);  // above the floor: the rectangle's sides are a tenth of the gradients
+  EXPECT_EQ(cv::countNonZero(canny_at(img, high, 0.5) != auto_canny(img, 0.10, 0.5)), 0);
+  // A higher threshold keeps the rectangle and drops the noise's edges.
+  const int n = cv::countNonZero(auto_canny(img, 0.10, 0.5));
+  const int n_high = cv::countNonZero(canny_at(img, 4 * high, 0.5));
+  EXPECT_LT(n_high, n);
+  EXPECT_GT(n_high, 200);  // the rectangle's outline, 220 cells
+  // Too small an image to tell has no threshold and no edges.
+  const cv::Mat tiny(4, 4, CV_8U, cv::Scalar(10));
+  EXPECT_LT(canny_high_threshold(tiny, 0.10), 0);
+  EXPECT_EQ(cv::countNonZero(canny_at(tiny, -1, 0.5)), 0);
 }
 
 TEST(Rescale, RecoversAKnownPlanarTransform) {

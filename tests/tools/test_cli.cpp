@@ -143,10 +143,14 @@ TEST(CliRegister, RegistersAStationPhotoAndReportsIt) {
   for (const char* key : {"\"candidates\"", "\"source\": \"planar\"", "\"source\": \"pose search\"",
                           "\"edge_fit_px\"", "\"pose_search\""})
     EXPECT_NE(report.find(key), std::string::npos) << key;
-  // The pan angle recorded beside the photo serves when none is given.
-  r = run(base + " -o " + kRegDir + "/out2");
+  EXPECT_NE(report.find("\"edge_threshold\": \"window\""), std::string::npos);
+  // The pan angle recorded beside the photo serves when none is given; the
+  // reflectance edges' threshold may come from the whole scan.
+  r = run(base + " --edge-threshold scan -o " + kRegDir + "/out2");
   EXPECT_EQ(r.code, 0) << r.out;
   EXPECT_NE(r.out.find("pan placement"), std::string::npos) << r.out;
+  EXPECT_NE(slurp(kRegDir + "/out2/report.json").find("\"edge_threshold\": \"scan\""),
+            std::string::npos);
   r = run(std::string(SCANRIG_BIN) + " info " + kRegDir + "/out/camera.yml");
   EXPECT_EQ(r.code, 0) << r.out;
   EXPECT_NE(r.out.find("success 1"), std::string::npos) << r.out;
@@ -160,6 +164,9 @@ TEST(CliRegister, RegistersAStationPhotoAndReportsIt) {
   EXPECT_NE(r.out.find("--config"), std::string::npos) << r.out;
   r = run(base + " --intrinsics " + st + "/rig.toml -o " + kRegDir + "/bad");
   EXPECT_EQ(r.code, 2) << r.out;
+  r = run(base + " --edge-threshold photo -o " + kRegDir + "/bad");
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("--edge-threshold"), std::string::npos) << r.out;
 }
 
 // The median distance, in photo pixels, between where two cameras put the
