@@ -70,6 +70,17 @@ class Registration : public ::testing::Test {
     return predict_placement(scan, shot.image.size(), st.nominal.camera.focal_px, st.nominal.mount,
                              shot.pan_deg);
   }
+  // How most tests below start: photo k where the rig's nominal camera puts
+  // it at its pan angle, with the rig's prior there.
+  struct PanStart {
+    const sim::Shot& shot;
+    std::optional<Placement> place;
+    RegistrationOptions ro;
+  };
+  static PanStart pan_start(int k) {
+    const sim::Shot& shot = station_->shots[size_t(k)];
+    return {shot, pan_placement(*station_, shot), with_rig_prior(*station_, shot.pan_deg)};
+  }
   static sim::Station* station_;
 };
 sim::Station* Registration::station_ = nullptr;
@@ -108,27 +119,37 @@ TEST_F(Registration, FindsTheTrueCameraFromThePanAngle) {
 // beyond its window (of another place, or none yet: the daemon's partial
 // scan) gives the same camera, and the pictures' coordinates are the whole
 // scan's.
+// The scan with speckle beyond the columns a registration from `place`
+// works on: there the strongest gradients of the scan.
+Scan with_speckle_beyond(const Scan& scan, const Placement& place, const RegistrationOptions& ro) {
+  const cv::Range window = placement_columns(scan, place.transform, ro.window_margin);
+  Scan part = scan;
+  part.reflectance = scan.reflectance.clone();  // the fixture's scan stays as it is
+  cv::Mat far = part.reflectance.colRange(window.end, part.cols);
+  cv::randu(far, 0.f, 1.f);
+  return part;
+}
+
+void expect_same_camera(const RegistrationReport& a, const RegistrationReport& b) {
+  ASSERT_TRUE(a.camera && b.camera);
+  EXPECT_EQ(a.success, b.success);
+  EXPECT_EQ(a.camera->R, b.camera->R);
+  EXPECT_EQ(a.camera->T, b.camera->T);
+  EXPECT_EQ(a.camera->f, b.camera->f);
+}
+
 TEST_F(Registration, APhotosRegistrationSeesOnlyTheColumnsAroundItsView) {
   const sim::Station& st = *station_;
-  const sim::Shot& shot = st.shots[1];
-  const auto place = pan_placement(st, shot);
+  auto [shot, place, ro] = pan_start(1);
   ASSERT_TRUE(place);
-  const RegistrationOptions ro = with_rig_prior(st, shot.pan_deg);
   const cv::Range window = placement_columns(st.scan, place->transform, ro.window_margin);
   EXPECT_GT(window.start, 0);
   EXPECT_LT(window.end, st.scan.cols / 2) << "photo 1 is in the first half";
-  // Beyond the window: speckle, the strongest gradients of the scan.
-  Scan part = st.scan;
-  part.reflectance = st.scan.reflectance.clone();  // the fixture's scan stays as it is
-  cv::Mat far = part.reflectance.colRange(window.end, part.cols);
-  cv::randu(far, 0.f, 1.f);
   const RegistrationReport whole = register_photo(st.scan, shot.image, *place, ro);
-  const RegistrationReport cut = register_photo(part, shot.image, *place, ro);
-  ASSERT_TRUE(whole.camera && cut.camera);
-  EXPECT_EQ(whole.success, cut.success);
-  EXPECT_EQ(whole.camera->R, cut.camera->R);
-  EXPECT_EQ(whole.camera->T, cut.camera->T);
-  EXPECT_EQ(whole.camera->f, cut.camera->f);
+  const RegistrationReport cut =
+      register_photo(with_speckle_beyond(st.scan, *place, ro), shot.image, *place, ro);
+  expect_same_camera(whole, cut);
+  ASSERT_TRUE(whole.camera);
   EXPECT_LT(median_error(st.scan, shot.truth, *whole.camera), 2.0);
   // The rescaled placement and the matches are in the whole scan's cells.
   EXPECT_NEAR(whole.rescale.transform.rect_centre.x, place->transform.rect_centre.x, 20);
@@ -144,25 +165,16 @@ TEST_F(Registration, APhotosRegistrationSeesOnlyTheColumnsAroundItsView) {
 // speckle beyond it leaves the camera as it was.
 TEST_F(Registration, WithTheWholeScansEdgeThresholdOnlyTheThresholdComesFromBeyondTheWindow) {
   const sim::Station& st = *station_;
-  const sim::Shot& shot = st.shots[1];
-  const auto place = pan_placement(st, shot);
+  auto [shot, place, ro] = pan_start(1);
   ASSERT_TRUE(place);
-  RegistrationOptions ro = with_rig_prior(st, shot.pan_deg);
   const double high = reflectance_edge_threshold(st.scan);
   ASSERT_GT(high, 0);
   ro.reflectance_edge_high = high;
-  const cv::Range window = placement_columns(st.scan, place->transform, ro.window_margin);
-  Scan part = st.scan;
-  part.reflectance = st.scan.reflectance.clone();
-  cv::Mat far = part.reflectance.colRange(window.end, part.cols);
-  cv::randu(far, 0.f, 1.f);
+  const Scan part = with_speckle_beyond(st.scan, *place, ro);
   EXPECT_GT(reflectance_edge_threshold(part), 1.5 * high) << "speckle: the strongest gradients";
   const RegistrationReport whole = register_photo(st.scan, shot.image, *place, ro);
-  const RegistrationReport cut = register_photo(part, shot.image, *place, ro);
-  ASSERT_TRUE(whole.camera && cut.camera);
-  EXPECT_EQ(whole.success, cut.success);
-  EXPECT_EQ(whole.camera->R, cut.camera->R);
-  EXPECT_EQ(whole.camera->T, cut.camera->T);
+  expect_same_camera(whole, register_photo(part, shot.image, *place, ro));
+  ASSERT_TRUE(whole.camera);
   EXPECT_LT(median_error(st.scan, shot.truth, *whole.camera), 2.0);
 }
 
@@ -207,10 +219,8 @@ TEST_F(Registration, RefusesACameraTurnedFarFromWhereTheRigPointsIt) {
   // degrees to the side: the right camera contradicts the rig, and the gate
   // says so rather than trust either.
   const sim::Station& st = *station_;
-  const sim::Shot& shot = st.shots[1];
-  const auto place = pan_placement(st, shot);
+  auto [shot, place, ro] = pan_start(1);
   ASSERT_TRUE(place);
-  RegistrationOptions ro = with_rig_prior(st, shot.pan_deg);
   const Eigen::Matrix3d turn =
       Eigen::AngleAxisd(8 * M_PI / 180, Eigen::Vector3d::UnitY()).toRotationMatrix();
   ro.tsai.prior->rotation = turn * *ro.tsai.prior->rotation;
@@ -228,10 +238,8 @@ TEST_F(Registration, RefusesACameraTurnedFarFromWhereTheRigPointsIt) {
 // gone wrong (no lens puts it there); one the caller gives is not judged.
 TEST_F(Registration, RefusesAPrincipalPointFarFromThePhotosCentreUnlessGiven) {
   const sim::Station& st = *station_;
-  const sim::Shot& shot = st.shots[1];
-  const auto place = pan_placement(st, shot);
+  auto [shot, place, ro] = pan_start(1);
   ASSERT_TRUE(place);
-  RegistrationOptions ro = with_rig_prior(st, shot.pan_deg);
   ro.pose_search_fallback = false;  // the planar camera alone
   ro.pose_search_compare = false;
   const RegistrationReport ok = register_photo(st.scan, shot.image, *place, ro);
@@ -526,10 +534,8 @@ TEST_F(Registration, WeighsThePlanarAndThePoseSearchCamerasAndKeepsTheCloserFit)
 // two turns; the candidates do not depend on it.
 TEST_F(Registration, OfTwoFailingCamerasTheOneWithinTheRigsTurnIsKept) {
   const sim::Station& st = *station_;
-  const sim::Shot& shot = st.shots[1];
-  const auto place = pan_placement(st, shot);
+  auto [shot, place, ro] = pan_start(1);
   ASSERT_TRUE(place);
-  RegistrationOptions ro = with_rig_prior(st, shot.pan_deg);
   ro.gate_min_inliers = 1000000;
   const RegistrationReport both = register_photo(st.scan, shot.image, *place, ro);
   ASSERT_FALSE(both.success);
