@@ -1100,8 +1100,9 @@ EdgeAgreement edge_agreement(const cv::Mat& refl8, const cv::Mat& other8, const 
   return out;
 }
 
-double median_edge_distance(const cv::Mat& refl8, const cv::Mat& other8, const cv::Mat& mask) {
-  return edge_agreement(refl8, other8, mask).median;
+double median_edge_distance(const cv::Mat& refl8, const cv::Mat& other8, const cv::Mat& mask,
+                            double reflectance_high) {
+  return edge_agreement(refl8, other8, mask, reflectance_high).median;
 }
 
 std::optional<Placement> predict_placement(const Scan& scan, cv::Size photo, double focal_px,
@@ -1937,7 +1938,7 @@ RegistrationReport register_planar(const Scan& scan, const cv::Mat& photo_bgr,
   cv::Mat wmask;
   const cv::Mat warped = warp_to_reflectance(red, T, grid, &wmask);
   cv::Mat both = wmask & valid;
-  rep.median_edge_before_px = edge_agreement(refl8, warped, both, cache.reflectance_high()).median;
+  rep.median_edge_before_px = median_edge_distance(refl8, warped, both, cache.reflectance_high());
   const cv::Mat g_refl = gradient_image(refl8, both), g_photo = gradient_image(warped, both);
   const auto corners = harris_corners(refl8, both, opt.match);
   rep.corners = static_cast<int>(corners.size());

@@ -380,9 +380,10 @@ cv::Rect matching_window(const cv::Mat& mask, const MatchOptions& options);
 EdgeAgreement edge_agreement(const cv::Mat& reflectance8, const cv::Mat& other8,
                              const cv::Mat& mask, double reflectance_high = -1);
 // Median distance (reflectance pixels) from the reflectance edges inside
-// `mask` to the edges of `other` (same grid); -1 with too few edges.
-double median_edge_distance(const cv::Mat& reflectance8, const cv::Mat& other8,
-                            const cv::Mat& mask);
+// `mask` to the edges of `other` (same grid); -1 with too few edges. The
+// threshold as edge_agreement takes it.
+double median_edge_distance(const cv::Mat& reflectance8, const cv::Mat& other8, const cv::Mat& mask,
+                            double reflectance_high = -1);
 
 // Beyond the paper: the camera's pose (and focal length when asked) refined
 // at the photo's resolution. Every reflectance edge cell, placed at its
