@@ -428,11 +428,16 @@ struct ReflectanceEdgeMaps {
   // edge fit's cap, like any edge the photo lacks.
   cv::Mat open;
 };
-// `high`: the Canny threshold (RegistrationOptions::reflectance_edge_high);
-// not positive, the image's own (its strongest tenth).
+// The reflectance image's Canny edges at `high`
+// (RegistrationOptions::reflectance_edge_high); not positive, at the
+// image's own threshold (its strongest tenth of gradients).
+cv::Mat reflectance_canny(const cv::Mat& refl8, double high) {
+  return high > 0 ? canny_at(refl8, high, 0.5) : auto_canny(refl8, 0.10, 0.5);
+}
+
 ReflectanceEdgeMaps reflectance_edge_maps(const cv::Mat& refl8, double high) {
   ReflectanceEdgeMaps m;
-  m.edges = high > 0 ? canny_at(refl8, high, 0.5) : auto_canny(refl8, 0.10, 0.5);
+  m.edges = reflectance_canny(refl8, high);
   smoothed_gradient(refl8, 1.2, m.gx, m.gy, m.mag);
   // feature_image leaves only the gaps of more than a cell or two black.
   cv::Mat labels, stats, centroids;
@@ -1080,9 +1085,7 @@ EdgeAgreement edge_agreement(const cv::Mat& refl8, const cv::Mat& other8, const 
   cv::Mat inner;
   cv::erode(mask, inner, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(7, 7)));
   if (cv::countNonZero(inner) < 200) return out;
-  const cv::Mat er =
-      reflectance_high > 0 ? canny_at(refl8, reflectance_high, 0.5) : auto_canny(refl8, 0.10, 0.5);
-  const cv::Mat eo = floor_canny(other8, 0.5);
+  const cv::Mat er = reflectance_canny(refl8, reflectance_high), eo = floor_canny(other8, 0.5);
   cv::Mat eo_in = eo & inner, dist;
   if (cv::countNonZero(eo_in) < 20) return out;
   cv::distanceTransform(eo_in == 0, dist, cv::DIST_L2, cv::DIST_MASK_PRECISE);

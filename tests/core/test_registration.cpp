@@ -88,12 +88,10 @@ sim::Station* Registration::station_ = nullptr;
 TEST_F(Registration, FindsTheTrueCameraFromThePanAngle) {
   const sim::Station& st = *station_;
   for (int k : {1, 2}) {
-    const sim::Shot& shot = st.shots[k];
-    const auto place = pan_placement(st, shot);
+    auto [shot, place, ro] = pan_start(k);
     ASSERT_TRUE(place);
     // The paper's path alone (the pose search weighed against it is tested
     // below).
-    RegistrationOptions ro = with_rig_prior(st, shot.pan_deg);
     ro.pose_search_compare = false;
     const RegistrationReport rep = register_photo(st.scan, shot.image, *place, ro);
     EXPECT_TRUE(rep.success) << rep.reason;
@@ -114,11 +112,6 @@ TEST_F(Registration, FindsTheTrueCameraFromThePanAngle) {
   }
 }
 
-// What the scan holds away from the photo does not change its
-// registration: the same photo on the same scan with other reflectances
-// beyond its window (of another place, or none yet: the daemon's partial
-// scan) gives the same camera, and the pictures' coordinates are the whole
-// scan's.
 // The scan with speckle beyond the columns a registration from `place`
 // works on: there the strongest gradients of the scan.
 Scan with_speckle_beyond(const Scan& scan, const Placement& place, const RegistrationOptions& ro) {
@@ -138,6 +131,11 @@ void expect_same_camera(const RegistrationReport& a, const RegistrationReport& b
   EXPECT_EQ(a.camera->f, b.camera->f);
 }
 
+// What the scan holds away from the photo does not change its
+// registration: the same photo on the same scan with other reflectances
+// beyond its window (of another place, or none yet: the daemon's partial
+// scan) gives the same camera, and the pictures' coordinates are the whole
+// scan's.
 TEST_F(Registration, APhotosRegistrationSeesOnlyTheColumnsAroundItsView) {
   const sim::Station& st = *station_;
   auto [shot, place, ro] = pan_start(1);
@@ -489,10 +487,8 @@ TEST(EdgeFitObjective, LeavesOutTheFarEdgeOfTheGround) {
 TEST_F(Registration, WeighsThePlanarAndThePoseSearchCamerasAndKeepsTheCloserFit) {
   const sim::Station& st = *station_;
   for (int k : {1, 2}) {
-    const sim::Shot& shot = st.shots[k];
-    const auto place = pan_placement(st, shot);
+    auto [shot, place, ro] = pan_start(k);
     ASSERT_TRUE(place);
-    RegistrationOptions ro = with_rig_prior(st, shot.pan_deg);
     const RegistrationReport rep = register_photo(st.scan, shot.image, *place, ro);
     ASSERT_TRUE(rep.success) << rep.reason;
     EXPECT_TRUE(rep.pose_search.run) << "the pose search runs although the planar camera passed";
