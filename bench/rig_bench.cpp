@@ -6,7 +6,10 @@
 // daemon keeps up with the line rate while registering (the lines it stores
 // per second against the instrument's). Prints a table and writes JSON.
 //
-// Usage: rig_bench [--line-rate HZ] [--photos K] [--seed N] [--json FILE]
+// Usage: rig_bench [--line-rate HZ] [--photos K] [--seed N] [--json FILE] [--dir DIR]
+// --dir: run in DIR and keep it (the configuration, the session, which is a
+// station dataset for `scanrig process`, and every photo's registration);
+// by default a temporary directory, removed at the end.
 
 #include <algorithm>
 #include <chrono>
@@ -40,6 +43,7 @@ int main(int argc, char** argv) {
   int photos = 12;
   uint32_t seed = 1;
   std::string json_path = "bench-rig.json";
+  std::string keep_dir;
   // Each option takes a value; anything else (--help among them) prints the
   // usage instead of starting a two-minute run.
   for (int i = 1; i < argc; i += 2) {
@@ -52,13 +56,24 @@ int main(int argc, char** argv) {
       seed = uint32_t(std::atoi(argv[i + 1]));
     else if (has_value && !std::strcmp(argv[i], "--json"))
       json_path = argv[i + 1];
+    else if (has_value && !std::strcmp(argv[i], "--dir"))
+      keep_dir = argv[i + 1];
     else {
       std::fprintf(stderr,
-                   "usage: rig_bench [--line-rate HZ] [--photos K] [--seed N] [--json FILE]\n");
+                   "usage: rig_bench [--line-rate HZ] [--photos K] [--seed N] [--json FILE] "
+                   "[--dir DIR]\n");
       return 2;
     }
   }
-  const fs::path dir = fs::temp_directory_path() / ("rig-bench-" + std::to_string(::getpid()));
+  const fs::path dir =
+      !keep_dir.empty() ? fs::absolute(keep_dir)
+                        : fs::temp_directory_path() / ("rig-bench-" + std::to_string(::getpid()));
+  std::error_code ec;
+  if (!keep_dir.empty() && fs::exists(dir) && !fs::is_empty(dir, ec)) {
+    std::fprintf(stderr, "rig_bench: --dir %s: not empty (it is kept, so it must start so)\n",
+                 dir.c_str());
+    return 2;
+  }
   fs::remove_all(dir);
   fs::create_directories(dir);
   const std::string config = (dir / "scanrig.toml").string();
@@ -164,6 +179,6 @@ int main(int argc, char** argv) {
                                    {"status", s}}
                                   .dump(1)
                            << "\n";
-  fs::remove_all(dir);
+  if (keep_dir.empty()) fs::remove_all(dir);
   return 0;
 }

@@ -954,7 +954,10 @@ class DaemonImpl final : public Daemon {
 
 Result<std::unique_ptr<Daemon>> Daemon::create(const DaemonOptions& o) {
   auto cfg = load_rig_config(o.config_path);
-  if (!cfg) return std::unexpected(cfg.error());
+  // Unreadable or refused, the configuration is the operator's to mend
+  // (scanrigd exits 2 and systemd does not restart it); the start-up's
+  // other failures (the storage, the control socket) may pass.
+  if (!cfg) return fail(ErrorCode::kConfig, cfg.error().message);
   auto d = std::make_unique<DaemonImpl>(o, *cfg);
   if (auto r = d->init(); !r) return std::unexpected(r.error());
   return std::unique_ptr<Daemon>(std::move(d));

@@ -9,6 +9,7 @@
 #include <thread>
 
 #include "config/rig_config.hpp"
+#include "core/command_line.hpp"
 #include "daemon/control.hpp"
 
 namespace {
@@ -103,7 +104,9 @@ int main(int argc, char** argv) {
   app.add_option("-c,--config", config, "read the socket's path from this scanrig.toml")
       ->excludes(sock_opt);
   app.add_flag("--json", as_json, "print the daemon's JSON replies (one per line)");
-  app.add_option("--timeout", timeout_s, "seconds to wait for a reply")->capture_default_str();
+  app.add_option("--timeout", timeout_s, "seconds to wait for a reply")
+      ->check(CLI::Range(1, 3600))
+      ->capture_default_str();
 
   auto* status = app.add_subcommand("status", "the daemon's state, the scan, every photo");
   auto* start = app.add_subcommand("start", "start a scan (a new session)");
@@ -124,8 +127,10 @@ int main(int argc, char** argv) {
   auto* watch =
       app.add_subcommand("watch", "live progress until the daemon is idle again, then the results");
   double every_s = 0.5;
-  watch->add_option("--every", every_s, "seconds between updates")->capture_default_str();
-  CLI11_PARSE(app, argc, argv);
+  watch->add_option("--every", every_s, "seconds between updates")
+      ->check(CLI::Range(0.05, 3600.0))
+      ->capture_default_str();
+  if (const auto code = scanrig::parse_command_line(app, argc, argv)) return *code;
 
   if (!config.empty()) {
     auto cfg = scanrig::load_rig_config(config);

@@ -9,6 +9,7 @@
 #include <cstdio>
 #include <cstdlib>
 
+#include "core/command_line.hpp"
 #include "core/memory.hpp"
 #include "daemon/daemon.hpp"
 
@@ -34,7 +35,7 @@ int main(int argc, char** argv) {
   app.add_option("--debug-stall-after-lines", o.debug_stall_after_lines,
                  "tests only: hang the acquisition loop after this many lines")
       ->group("");  // hidden
-  CLI11_PARSE(app, argc, argv);
+  if (const auto code = scanrig::parse_command_line(app, argc, argv)) return *code;
 
   // Under systemd the journal takes the log (with priorities); otherwise stderr.
   if (std::getenv("JOURNAL_STREAM") || std::getenv("INVOCATION_ID"))
@@ -51,7 +52,9 @@ int main(int argc, char** argv) {
   if (!d) {
     spdlog::error("{}", d.error().message);
     std::fprintf(stderr, "scanrigd: %s\n", d.error().message.c_str());
-    return 2;
+    // 2: a configuration it refuses (scanrig.service does not restart it);
+    // 1: the storage or the control socket failed, which a restart may mend.
+    return d.error().code == scanrig::ErrorCode::kConfig ? 2 : 1;
   }
   return (*d)->run(g_stop);
 }

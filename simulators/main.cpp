@@ -9,6 +9,7 @@
 #include <cstring>
 #include <filesystem>
 
+#include "core/command_line.hpp"
 #include "core/ptx.hpp"
 #include "drivers/transport.hpp"
 #include "simulators/lms_sim.hpp"
@@ -61,6 +62,7 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"lms-z210", "multibeam"}))
       ->capture_default_str();
   station->add_option("--threads", opt.threads, "worker threads (0: all cores)")
+      ->check(CLI::Range(0, 256))
       ->capture_default_str();
   station->add_option("--only-photos", opt.only_photos,
                       "render and write just these photos of the plan (e.g. --only-photos 1 2)");
@@ -121,9 +123,10 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(0.0, 0.5));
   rig->add_option("--camera-quiet-after", ropt.camera_quiet_after,
                   "the camera stops answering after this many triggered frames");
-  rig->add_option("--threads", ropt.threads, "rendering threads (0: all cores)");
+  rig->add_option("--threads", ropt.threads, "rendering threads (0: all cores)")
+      ->check(CLI::Range(0, 256));
 
-  CLI11_PARSE(app, argc, argv);
+  if (const auto code = scanrig::parse_command_line(app, argc, argv)) return *code;
 
   if (*rig) {
     ropt.scene =

@@ -102,6 +102,6 @@ scanrig_test(scanrigd_tests LABEL functional
   SOURCES daemon/test_scanrigd.cpp
   LIBS scanrig_daemon scanrig_sim)
 target_compile_definitions(scanrigd_tests PRIVATE
-  SCANRIGD_BIN="$<TARGET_FILE:scanrigd>" SCANRIG_SIM_BIN="$<TARGET_FILE:scanrig-sim>"
-  SCANRIG_PTY_PRELOAD="${pty_preload}")
-add_dependencies(scanrigd_tests scanrigd scanrig-sim pty_shim)
+  SCANRIGD_BIN="$<TARGET_FILE:scanrigd>" SCANRIGCTL_BIN="$<TARGET_FILE:scanrigctl>"
+  SCANRIG_SIM_BIN="$<TARGET_FILE:scanrig-sim>" SCANRIG_PTY_PRELOAD="${pty_preload}")
+add_dependencies(scanrigd_tests scanrigd scanrigctl scanrig-sim pty_shim)

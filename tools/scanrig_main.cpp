@@ -2,6 +2,7 @@
 #include <CLI/CLI.hpp>
 #include <iostream>
 
+#include "core/command_line.hpp"
 #include "core/memory.hpp"
 #include "tools/info.hpp"
 #include "tools/register.hpp"
@@ -37,7 +38,7 @@ int main(int argc, char** argv) {
   std::string edge_threshold = "window";
   reg->add_option("--edge-threshold", edge_threshold,
                   "the reflectance edges' threshold: from the registration's window, or from "
-                  "the whole scan")
+                  "the whole scan (always, when neither --rect nor a pan angle is given)")
       ->check(CLI::IsMember({"window", "scan"}))
       ->capture_default_str();
 
@@ -57,6 +58,7 @@ int main(int argc, char** argv) {
   tex->add_option("--scan-index", ta.scan_index, "which scan of a multi-scan PTX")
       ->capture_default_str();
   tex->add_option("--threads", ta.threads, "worker threads (0: one per core)")
+      ->check(CLI::Range(0, 256))
       ->capture_default_str();
 
   auto* proc = app.add_subcommand(
@@ -70,17 +72,12 @@ int main(int argc, char** argv) {
   proc->add_option("--zoom", pa.zoom, "texture cells per scan cell along each axis (1-8)")
       ->capture_default_str();
   proc->add_option("--threads", pa.threads, "photos registered at once (0: up to 2)")
+      ->check(CLI::Range(0, 256))
       ->capture_default_str();
   proc->add_flag("!--no-session", pa.session,
                  "keep each photo's own registration (no rig fitted to the session's photos)");
 
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    // --help and --version exit 0; a bad command line is bad input (2),
-    // like a bad file, rather than CLI11's own codes.
-    return app.exit(e) == 0 ? 0 : 2;
-  }
+  if (const auto code = scanrig::parse_command_line(app, argc, argv)) return *code;
   if (*tex) return scanrig::run_texture(ta, std::cout, std::cerr);
   if (*proc) return scanrig::run_process(pa, std::cout, std::cerr);
   if (*info) return scanrig::print_info(file, info_opt, std::cout, std::cerr);

@@ -409,6 +409,44 @@ TEST_F(Rig, BadConfigurationsAreRefusedNamingFileLineAndKey) {
   Child missing({SCANRIGD_BIN, "--config", dir_ + "/none.toml"}, dir_ + "/missing.log");
   EXPECT_EQ(missing.wait(20s), 2);
   EXPECT_NE(slurp(dir_ + "/missing.log").find("none.toml"), std::string::npos);
+  // A good configuration on a machine that stops the start (a file where the
+  // control socket goes): exit 1, which systemd restarts (2 it does not).
+  write_config("");
+  std::ofstream(dir_ + "/control.sock") << "not a socket\n";
+  Child held({SCANRIGD_BIN, "--config", config_}, dir_ + "/held.log");
+  EXPECT_EQ(held.wait(20s), 1);
+  EXPECT_NE(slurp(dir_ + "/held.log").find("control.sock: exists and is not a socket"),
+            std::string::npos)
+      << slurp(dir_ + "/held.log");
+}
+
+// A bad command line is bad input (exit 2, the option named), for the
+// daemon, its client and the simulators alike: not CLI11's own codes (105
+// and up), which a script or systemd cannot tell from a crash's.
+TEST_F(Rig, BadCommandLinesExit2NamingTheOption) {
+  const auto exits = [&](std::vector<std::string> argv, int code, const std::string& expect) {
+    const std::string log = dir_ + "/cli.log";
+    fs::remove(log);
+    Child c(argv, log);
+    EXPECT_EQ(c.wait(20s), code) << argv[0] << " " << argv[1] << "\n" << slurp(log);
+    EXPECT_NE(slurp(log).find(expect), std::string::npos) << argv[1] << "\n" << slurp(log);
+  };
+  exits({SCANRIGD_BIN, "--frobnicate"}, 2, "--frobnicate");
+  exits({SCANRIGD_BIN, "--log-level", "loud"}, 2, "loud");
+  exits({SCANRIGD_BIN, "--help"}, 0, "--config");
+  exits({SCANRIGCTL_BIN, "--socket", dir_ + "/none.sock", "fly"}, 2, "fly");
+  exits({SCANRIGCTL_BIN, "--socket", dir_ + "/none.sock", "start", "--photos", "0"}, 2, "--photos");
+  exits({SCANRIGCTL_BIN, "--socket", dir_ + "/none.sock", "session"}, 2, "ID");
+  exits({SCANRIGCTL_BIN, "--socket", dir_ + "/none.sock", "--timeout", "-5", "status"}, 2,
+        "--timeout");
+  exits({SCANRIGCTL_BIN, "--socket", dir_ + "/none.sock", "watch", "--every", "0"}, 2, "--every");
+  exits({SCANRIGCTL_BIN, "--help"}, 0, "watch");
+  exits({SCANRIG_SIM_BIN, "rig", "--line-rate", "0"}, 2, "--line-rate");
+  exits({SCANRIG_SIM_BIN, "station", "-o", dir_ + "/st", "--no-such-thing"}, 2, "--no-such-thing");
+  exits({SCANRIG_SIM_BIN, "world"}, 2, "unknown command 'world' (the commands: station");
+  exits({SCANRIG_SIM_BIN, "station", "-o", dir_ + "/st", "--threads", "-2"}, 2, "--threads");
+  // A good command line against no daemon: unreachable, named.
+  exits({SCANRIGCTL_BIN, "--socket", dir_ + "/none.sock", "status"}, 2, "none.sock");
 }
 
 TEST_F(Rig, BadControlRequestsGetJsonErrorsAndTheDaemonCarriesOn) {
