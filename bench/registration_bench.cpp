@@ -23,7 +23,8 @@
 // (RegistrationOptions::pan_fallback_candidates, 3; 0: off).
 // --edge-threshold scan: the reflectance edges' threshold from the whole
 // scan (RegistrationOptions::reflectance_edge_high) instead of each
-// registration's window; rect, pan and none modes.
+// registration's window; rect and pan modes (the none modes take it
+// always: register_photo_anywhere).
 // --scene: only the stations of the range in that scene (a station's scene
 // follows its seed, below).
 // --scanner multibeam: a 64-row spinning lidar over outdoor scenes with its

@@ -34,6 +34,11 @@ Result<Photo> read_photo(const std::string& image_path) {
   p.bgr = cv::imread(image_path, cv::IMREAD_COLOR);
   if (p.bgr.empty())
     return fail(ErrorCode::kInvalidInput, image_path + ": not an image OpenCV can read");
+  if (p.bgr.cols < kMinPhotoSide || p.bgr.rows < kMinPhotoSide)
+    return fail(ErrorCode::kInvalidInput, image_path + ": " + std::to_string(p.bgr.cols) + " x " +
+                                              std::to_string(p.bgr.rows) +
+                                              " pixels; a photo needs " +
+                                              std::to_string(kMinPhotoSide) + " a side at least");
   const std::filesystem::path meta = std::filesystem::path(image_path).replace_extension(".json");
   if (std::filesystem::is_regular_file(meta)) {
     std::ifstream f(meta);

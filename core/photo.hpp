@@ -9,6 +9,9 @@
 
 namespace scanrig {
 
+// The smallest photo read_photo takes, in pixels a side.
+inline constexpr int kMinPhotoSide = 16;
+
 struct Photo {
   cv::Mat bgr;                    // 8-bit, 3 channels
   std::optional<double> pan_deg;  // head angle at the shot

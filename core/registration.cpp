@@ -409,8 +409,11 @@ cv::Mat warp_to_reflectance(const cv::Mat& photo1, const PlanarTransform& t, cv:
   cv::Mat out;
   // Photo pixels are far smaller than cells: average before sampling.
   cv::Mat smooth;
+  // Beyond a quarter of the photo it is one colour anyway, and a placement
+  // a few cells wide (a nonsense rectangle) asked for a kernel of millions.
   const double sigma = 0.5 * std::sqrt(t.sx * t.sy);
-  cv::GaussianBlur(photo1, smooth, cv::Size(0, 0), std::max(0.5, sigma));
+  const double widest = 0.25 * std::max(photo1.cols, photo1.rows);
+  cv::GaussianBlur(photo1, smooth, cv::Size(0, 0), std::clamp(sigma, 0.5, std::max(0.5, widest)));
   cv::remap(smooth, out, mx, my, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(0));
   return out;
 }
@@ -1066,7 +1069,9 @@ cv::Mat reproject_channel(const Scan& scan, const cv::Mat& photo_bgr, const Tsai
       const double xu = cam.f * xc.x() / xc.z(), yu = cam.f * xc.y() / xc.z();
       if (xu * xu + yu * yu > ru_max * ru_max) continue;
       const auto p = cam.project(X);
-      if (!p || p->x() < 0 || p->y() < 0 || p->x() > ch.cols - 1.001 || p->y() > ch.rows - 1.001)
+      // Written to be false for a nan as well: int(nan) indexes anywhere.
+      if (!p ||
+          !(p->x() >= 0 && p->y() >= 0 && p->x() <= ch.cols - 1.001 && p->y() <= ch.rows - 1.001))
         continue;
       const int x0 = int(p->x()), y0 = int(p->y());
       const double fx = p->x() - x0, fy = p->y() - y0;
@@ -1115,7 +1120,11 @@ std::optional<Placement> predict_placement(const Scan& scan, cv::Size photo, dou
 
 std::optional<Placement> placement_of_camera(const Scan& scan, cv::Size photo, double focal_px,
                                              const Eigen::Matrix3d& camera_from_laser_rotation) {
-  if (scan.rows < 2 || scan.cols < 2 || focal_px <= 0) return std::nullopt;
+  // A pan angle that is no number (a nan from a command line) turns no
+  // camera anywhere.
+  if (scan.rows < 2 || scan.cols < 2 || !(focal_px > 0) || !std::isfinite(focal_px) ||
+      !camera_from_laser_rotation.allFinite())
+    return std::nullopt;
   const Eigen::Matrix3d laser_from_cam = camera_from_laser_rotation.transpose();
   auto ray = [&](double u, double v) {
     const Eigen::Vector3d d((u - (photo.width - 1) / 2.0) / focal_px,
@@ -1164,6 +1173,9 @@ std::vector<Placement> search_placements(const Scan& scan, const cv::Mat& photo_
   const cv::Mat refl8 = scan.reflectance_image();
   const GridAngles grid(scan);
   const double scale = 0.25;  // coarse level
+  // A scan or photo with no pixel left at the coarse level has no place to
+  // give.
+  if (refl8.empty() || photo_bgr.empty() || resizes_to_nothing(refl8.size(), scale)) return {};
   cv::Mat refl_small, photo_grey;
   cv::resize(refl8, refl_small, cv::Size(), scale, scale, cv::INTER_AREA);
   const cv::Mat e_refl = auto_canny(refl_small, ropt.edge_fraction, ropt.canny_low_ratio);
@@ -1193,6 +1205,7 @@ std::vector<Placement> search_placements(const Scan& scan, const cv::Mat& photo_
       const double sy_cell = f * (turned ? grid.az_step : grid.el_step);
       const double sxy = std::sqrt(sx_cell * sy_cell);
       cv::Mat small, dist;
+      if (resizes_to_nothing(photo_grey.size(), scale / sxy)) continue;
       cv::resize(photo_grey, small, cv::Size(), scale / sxy, scale / sxy, cv::INTER_AREA);
       const cv::Mat e_small = auto_canny(small, ropt.edge_fraction, ropt.canny_low_ratio);
       cv::distanceTransform(e_small == 0, dist, cv::DIST_L2, 3);
@@ -1475,12 +1488,19 @@ bool better_placed(const RegistrationReport& a, const RegistrationReport& b) {
 }
 
 RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& photo_bgr,
-                                           const RegistrationOptions& options,
+                                           const RegistrationOptions& given,
                                            const std::optional<TsaiCamera>& intrinsics,
                                            int candidates) {
   // Each candidate place through the whole pipeline; the gate, then the
   // sharpness of the edges' fit, pick the winner.
   const auto t0 = Clock::now();
+  // The search is over the whole panorama, so its result depends on the
+  // whole scan already: the reflectance edges take the whole scan's
+  // threshold, unless one is given, and an open field's window no longer
+  // lets its grass in (docs/registration.md, Known limits).
+  RegistrationOptions options = given;
+  if (!options.reflectance_edge_high)
+    options.reflectance_edge_high = reflectance_edge_threshold(scan);
   std::optional<RegistrationReport> best;
   const std::optional<double> focal = intrinsics           ? std::optional<double>(intrinsics->f)
                                       : options.tsai.prior ? options.tsai.prior->focal_px

@@ -99,7 +99,8 @@ struct RegistrationOptions {
   // nothing beyond the window moves it (the daemon's lines so far and the
   // finished scan agree). `reflectance_edge_threshold(scan)` gives the whole
   // scan's: then an open field's grass no longer passes for edges because
-  // the window holds nothing stronger (docs/registration.md, Known limits).
+  // the window holds nothing stronger (docs/registration.md, Known limits);
+  // register_photo_anywhere, which searches the whole scan, takes it unset.
   std::optional<double> reflectance_edge_high;
   // Beyond the paper: the pose (and focal length, without given intrinsics)
   // refined on edges at the photo's resolution after section 5
@@ -341,7 +342,9 @@ bool better_placed(const RegistrationReport& a, const RegistrationReport& b);
 // `options.mount`, each rotation's pan angle, and the rig's camera there
 // as the prior: exactly as if that pan angle had been given); else
 // search_placements' places. The report's `candidates` are then each
-// place's registration, in the order tried.
+// place's registration, in the order tried. Unless the options give the
+// reflectance edges' threshold, it is the whole scan's
+// (reflectance_edge_threshold): the search reads the whole scan anyway.
 RegistrationReport register_photo_anywhere(
     const Scan& scan, const cv::Mat& photo_bgr, const RegistrationOptions& options = {},
     const std::optional<TsaiCamera>& intrinsics = std::nullopt, int candidates = 6);

@@ -164,6 +164,15 @@ PlanarTransform at_level(const PlanarTransform& t, double refl_scale) {
 
 }  // namespace
 
+cv::Size resized_size(cv::Size size, double scale) {
+  return {cv::saturate_cast<int>(size.width * scale), cv::saturate_cast<int>(size.height * scale)};
+}
+
+bool resizes_to_nothing(cv::Size size, double scale) {
+  const cv::Size s = resized_size(size, scale);
+  return s.width < 1 || s.height < 1;
+}
+
 RescaleResult rescale(const cv::Mat& reflectance8, const cv::Mat& photo_bgr,
                       const PlanarTransform& initial, const RescaleOptions& opt) {
   RescaleResult res;
@@ -195,6 +204,15 @@ RescaleResult rescale(const cv::Mat& reflectance8, const cv::Mat& photo_bgr,
     lv.refl_scale = 1.0 / (1 << L);
     lv.photo_scale = base_scale * lv.refl_scale;
     cv::Mat refl_l, photo_l;
+    // A photo of a few pixels (or one placed over a few thousand cells)
+    // has nothing left at the scan's resolution.
+    if (resizes_to_nothing(photo_grey.size(), lv.photo_scale)) {
+      const cv::Size photo_size = resized_size(photo_grey.size(), lv.photo_scale);
+      res.message = "the photo is " + std::to_string(photo_size.width) + " x " +
+                    std::to_string(photo_size.height) +
+                    " pixels at the scan's resolution: too small to rescale";
+      return res;
+    }
     cv::resize(reflectance8(roi), refl_l, cv::Size(), lv.refl_scale, lv.refl_scale, cv::INTER_AREA);
     cv::resize(photo_grey, photo_l, cv::Size(), lv.photo_scale, lv.photo_scale, cv::INTER_AREA);
     const cv::Mat e_refl = auto_canny(refl_l, opt.edge_fraction, opt.canny_low_ratio);

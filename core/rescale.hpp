@@ -59,6 +59,10 @@ struct RescaleResult {
 
 // Canny with thresholds from the image's own gradient statistics.
 cv::Mat auto_canny(const cv::Mat& grey8, double edge_fraction, double low_ratio);
+// The size cv::resize gives `size` scaled by `scale` (rounded as it rounds),
+// and whether nothing is left of it: cv::resize throws on an empty size.
+cv::Size resized_size(cv::Size size, double scale);
+bool resizes_to_nothing(cv::Size size, double scale);
 // auto_canny's high threshold for an image (its strongest `edge_fraction`
 // of gradients, at least the floor), and Canny at a given high threshold:
 // auto_canny(g, f, l) is canny_at(g, canny_high_threshold(g, f), l).

@@ -1,5 +1,6 @@
 #include "tools/register.hpp"
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -18,6 +19,8 @@
 namespace scanrig {
 
 namespace {
+
+constexpr int kMinRectCells = 4;  // the smallest --rect side, in reflectance pixels
 
 std::optional<cv::Rect2d> parse_rect(const std::string& s) {
   std::stringstream ss(s);
@@ -116,6 +119,8 @@ Result<RegistrationReport> register_prepared(const Scan& scan, const PreparedPho
   }
   const std::optional<double> pan = pan_of(*photo, in);
   if (pan) {
+    if (!std::isfinite(*pan))
+      return fail(ErrorCode::kInvalidInput, "--pan-deg: not a finite angle");
     if (!rig)
       return fail(ErrorCode::kInvalidInput,
                   "--pan-deg needs --config (the rig's nominal mount and lens)");
@@ -236,7 +241,10 @@ Result<void> write_registration(const Scan& scan, const Photo& photo_in, const R
   j["success"] = rep.success;
   j["reason"] = rep.reason;
   j["placement"] = rep.placement.source;
-  j["edge_threshold"] = in.scan_edge_threshold ? "scan" : "window";
+  // Without a rectangle or an angle the panorama is searched, with the
+  // whole scan's threshold (register_photo_anywhere).
+  const bool searched = !in.rect && !pan_of(photo_in, in);
+  j["edge_threshold"] = in.scan_edge_threshold || searched ? "scan" : "window";
   j["times_s"] = {{"rescaling", rep.times.rescale_s},
                   {"matching", rep.times.matching_s},
                   {"calibration", rep.times.calibration_s},
@@ -380,6 +388,14 @@ int run_register(const RegisterArgs& a, std::ostream& out, std::ostream& err) {
     in.rect = parse_rect(a.rect);
     if (!in.rect)
       return bad("--rect '" + a.rect + "': expected x,y,w,h with positive width and height");
+    // In reflectance pixels: a photo's area of a few cells (a rectangle
+    // given in some other unit) or one off the grid is no place to start.
+    const cv::Rect2d grid(0, 0, scan.cols, scan.rows);
+    if (in.rect->width < kMinRectCells || in.rect->height < kMinRectCells ||
+        (*in.rect & grid).area() <= 0)
+      return bad("--rect '" + a.rect + "': expected the photo's area on the scan's " +
+                 std::to_string(scan.cols) + " x " + std::to_string(scan.rows) +
+                 " reflectance grid, at least " + std::to_string(kMinRectCells) + " cells a side");
   }
   auto done = register_and_write(scan, *photo, in, a.out_dir);
   if (!done) return bad(done.error().message);

@@ -127,6 +127,12 @@ TEST(Photo, ReadsImageAndMetadataBesideIt) {
   auto plain = read_photo(img);
   ASSERT_TRUE(plain);
   EXPECT_FALSE(plain->pan_deg);
+  cv::imwrite(img, cv::Mat(2, 3000, CV_8UC3, cv::Scalar(1, 2, 3)));  // a strip, no photo
+  auto strip = read_photo(img);
+  ASSERT_FALSE(strip);
+  EXPECT_NE(strip.error().message.find("3000 x 2 pixels; a photo needs 16 a side"),
+            std::string::npos)
+      << strip.error().message;
   std::ofstream(img) << "not a png";
   EXPECT_FALSE(read_photo(img));
   EXPECT_FALSE(read_photo(tmp("nothing.png")));

@@ -606,6 +606,25 @@ TEST_F(Registration, WithNothingButTheLensTheRotationSearchFindsThePhoto) {
   }
 }
 
+// The search over the panorama reads the whole scan, and its reflectance
+// edges take the whole scan's threshold: the default is that threshold
+// given, and not each window's own (a given -1).
+TEST_F(Registration, TheSearchOverThePanoramaTakesTheWholeScansEdgeThreshold) {
+  const sim::Station& st = *station_;
+  const sim::Shot& shot = st.shots[1];
+  RegistrationOptions ro = with_lens_prior(st);
+  ro.mount = st.nominal.mount;
+  const RegistrationReport by_default = register_photo_anywhere(st.scan, shot.image, ro);
+  RegistrationOptions scan_high = ro, window_high = ro;
+  scan_high.reflectance_edge_high = reflectance_edge_threshold(st.scan);
+  window_high.reflectance_edge_high = -1;
+  expect_same_camera(by_default, register_photo_anywhere(st.scan, shot.image, scan_high));
+  const RegistrationReport by_window = register_photo_anywhere(st.scan, shot.image, window_high);
+  ASSERT_TRUE(by_default.camera && by_window.camera);
+  EXPECT_FALSE(by_default.camera->R == by_window.camera->R);
+  EXPECT_LT(median_error(st.scan, shot.truth, *by_default.camera), 2.0);
+}
+
 // With the rig's mount known but no pan angle (`scanrig register --config`
 // alone): the camera turns with the head, so the search is over the pan
 // angle and a few tilts about the mount's (the search is from the
@@ -754,6 +773,22 @@ TEST_F(Registration, APhotoOverTheFramesGapIsPlacedBesideItsCentre) {
   for (const cv::Point2d& p : outline) EXPECT_GT(p.x, 0.6 * st.scan.cols);
 }
 
+// A pan angle that is no number (a nan typed on a command line) places no
+// photo and registers none: a clear failure, not a camera of nans whose
+// projections index the photo anywhere.
+TEST_F(Registration, APanAngleThatIsNoNumberPlacesNothing) {
+  const sim::Station& st = *station_;
+  const sim::Shot& shot = st.shots[1];
+  for (const double pan : {NAN, INFINITY}) {
+    EXPECT_FALSE(predict_placement(st.scan, shot.image.size(), st.nominal.camera.focal_px,
+                                   st.nominal.mount, pan));
+    const RegistrationReport r = register_photo_at_pan(st.scan, shot.image, pan, st.nominal.mount,
+                                                       st.nominal.camera.focal_px);
+    EXPECT_FALSE(r.success);
+    EXPECT_NE(r.reason.find("cannot predict"), std::string::npos) << r.reason;
+  }
+}
+
 TEST_F(Registration, RefusesABlankPhoto) {
   const sim::Station& st = *station_;
   const sim::Shot& shot = st.shots[1];
@@ -880,6 +915,20 @@ TEST(Rescale, CannyAtTheImagesOwnThresholdIsAutoCanny) {
   const cv::Mat tiny(4, 4, CV_8U, cv::Scalar(10));
   EXPECT_LT(canny_high_threshold(tiny, 0.10), 0);
   EXPECT_EQ(cv::countNonZero(canny_at(tiny, -1, 0.5)), 0);
+}
+
+// A photo with nothing left at the scan's resolution (a strip of pixels,
+// or a narrow lens's photo over a few cells) ends the rescaling with a
+// reason; cv::resize threw on the empty size it rounded to.
+TEST(Rescale, APhotoWithNothingLeftAtTheScansResolutionFailsWithAReason) {
+  const cv::Mat refl(200, 400, CV_8U, cv::Scalar(90));
+  const cv::Mat strip(2, 3000, CV_8UC3, cv::Scalar(90, 90, 90));
+  RescaleResult r;
+  // 4.7 photo pixels a cell (the rig's lens), the camera rolled a little:
+  // the strip's outline is 638 cells long and 32 high on the grid.
+  const PlanarTransform t = PlanarTransform::from_rect({50, 80, 638, 0.43}, strip.size(), 0.05);
+  ASSERT_NO_THROW(r = rescale(refl, strip, t));
+  EXPECT_NE(r.message.find("too small to rescale"), std::string::npos) << r.message;
 }
 
 TEST(Rescale, RecoversAKnownPlanarTransform) {

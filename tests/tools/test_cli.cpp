@@ -164,6 +164,28 @@ TEST(CliRegister, RegistersAStationPhotoAndReportsIt) {
   EXPECT_NE(r.out.find("--config"), std::string::npos) << r.out;
   r = run(base + " --intrinsics " + st + "/rig.toml -o " + kRegDir + "/bad");
   EXPECT_EQ(r.code, 2) << r.out;
+  for (const char* rect : {"1,1,0.001,0.001", "5000,10,200,100"}) {  // tiny; off the grid
+    r = run(base + " --rect " + rect + " -o " + kRegDir + "/bad");
+    EXPECT_EQ(r.code, 2) << rect << "\n" << r.out;
+    EXPECT_NE(r.out.find("reflectance grid"), std::string::npos) << r.out;
+  }
+  {
+    // A scan of 2 x 4 cells: the panorama search had no pixel left at its
+    // coarse level (cv::resize threw, and the program aborted).
+    std::ofstream tiny(kRegDir + "/tiny.ptx");
+    tiny << "4\n2\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n";
+    for (int i = 1; i <= 8; ++i) tiny << i << " 1 0.5 0.5\n";
+  }
+  r = run(std::string(SCANRIG_BIN) + " register " + kRegDir + "/tiny.ptx " + st +
+          "/photos/01.png -o " + kRegDir + "/bad");
+  EXPECT_EQ(r.code, 3) << r.out;
+  EXPECT_NE(r.out.find("no place in the panorama"), std::string::npos) << r.out;
+  // Searched over the panorama (no rectangle, no angle): the whole scan's threshold.
+  EXPECT_NE(slurp(kRegDir + "/bad/report.json").find("\"edge_threshold\": \"scan\""),
+            std::string::npos);
+  r = run(base + " --pan-deg nan -o " + kRegDir + "/bad");
+  EXPECT_EQ(r.code, 2) << r.out;
+  EXPECT_NE(r.out.find("--pan-deg: not a finite angle"), std::string::npos) << r.out;
   r = run(base + " --edge-threshold photo -o " + kRegDir + "/bad");
   EXPECT_EQ(r.code, 2) << r.out;
   EXPECT_NE(r.out.find("--edge-threshold"), std::string::npos) << r.out;
@@ -359,6 +381,9 @@ TEST(CliProcess, RegistersEveryPhotoThenTexturesTheStation) {
   r = run(std::string(SCANRIG_BIN) + " process " + dir + "/nowhere -o " + dir + "/bad");
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.out.find("not a station folder"), std::string::npos) << r.out;
+  r = run(std::string(SCANRIG_BIN) + " process " + st + " -o " + dir + "/bad --threads -4");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("--threads"), std::string::npos) << r.out;
 }
 
 }  // namespace
