@@ -4,7 +4,10 @@
 // photos. Measures what issue 6 sets targets for: how soon each photo is in
 // the preview after the lines cover it (target 1.5 s), and whether the
 // daemon keeps up with the line rate while registering (the lines it stores
-// per second against the instrument's). Prints a table and writes JSON.
+// per second against the instrument's), and how far the pan angle the
+// daemon records for each shot is from where the simulated head was when
+// the camera exposed (the simulator's truth). Prints a table and writes
+// JSON.
 //
 // Usage: rig_bench [--line-rate HZ] [--photos K] [--seed N] [--json FILE] [--dir DIR]
 // --dir: run in DIR and keep it (the configuration, the session, which is a
@@ -13,10 +16,12 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <thread>
 
@@ -93,6 +98,7 @@ int main(int argc, char** argv) {
   ro.config = config;
   ro.seed = seed;
   ro.line_rate_hz = rate;
+  ro.truth_dir = (dir / "truth").string();  // each frame's true pan angle
   ro.threads = 1;  // the camera renders on one core, as a camera's own electronics would
   std::thread rig([&] { scanrig::sim::run_rig(ro, stop); });
   while (!fs::exists(dir / "dev.sock")) std::this_thread::sleep_for(std::chrono::milliseconds(50));
@@ -138,19 +144,46 @@ int main(int argc, char** argv) {
   d.join();
   rig.join();
 
-  std::vector<double> latency, reg, preview;
+  // The pan angle the camera was really at, by frame sequence number.
+  std::map<uint32_t, double> true_pan;
+  {
+    std::ifstream f(dir / "truth" / "frames.jsonl");
+    for (std::string line; std::getline(f, line);) {
+      const json j = json::parse(line, nullptr, false);
+      if (j.is_object() && j.contains("sequence") && j.contains("pan_deg"))
+        true_pan[j["sequence"].get<uint32_t>()] = j["pan_deg"].get<double>();
+    }
+  }
+  // How far the angle the daemon recorded for a shot is from where the
+  // head was at the exposure (nan: not taken, or no frame in the truth).
+  auto shot_error_deg = [&](int index) {
+    char name[16];
+    std::snprintf(name, sizeof name, "%02d.json", index);
+    std::ifstream f(fs::path(s.value("session_dir", "")) / "photos" / name);
+    const json meta = json::parse(f, nullptr, false);
+    if (!meta.is_object() || !meta.contains("sequence") || !meta.contains("pan_deg"))
+      return double(NAN);
+    const auto it = true_pan.find(meta["sequence"].get<uint32_t>());
+    if (it == true_pan.end()) return double(NAN);
+    // The simulator's angle is in [-180, 180), the daemon's in the sweep.
+    return std::remainder(meta["pan_deg"].get<double>() - it->second, 360.0);
+  };
+
+  std::vector<double> latency, reg, preview, shot_err;
   int registered = 0;
   std::printf(
-      "photo  pan deg  state       mean edge px  inliers  register s  preview s  preview latency "
-      "s\n");
+      "photo  pan deg  shot err deg  state       mean edge px  inliers  register s  preview s  "
+      "preview latency s\n");
   for (const json& p : s["photos"]) {
+    const double err = shot_error_deg(p.value("index", 0));
+    if (std::isfinite(err)) shot_err.push_back(std::abs(err));
     const bool r = p.value("state", "") == "registered";
     registered += r;
     if (p.contains("register_s")) reg.push_back(p["register_s"]);
     if (p.contains("preview_latency_s")) latency.push_back(p["preview_latency_s"]);
     if (p.contains("preview_s")) preview.push_back(p["preview_s"]);
-    std::printf("%5d  %7.2f  %-10s  %12.2f  %7d  %10.2f  %9.2f  %17s\n", p.value("index", 0),
-                p.value("pan_deg", 0.0), p.value("state", "?").c_str(),
+    std::printf("%5d  %7.2f  %12.4f  %-10s  %12.2f  %7d  %10.2f  %9.2f  %17s\n",
+                p.value("index", 0), p.value("pan_deg", 0.0), err, p.value("state", "?").c_str(),
                 p.value("mean_edge_px", -1.0), p.value("inliers", 0), p.value("register_s", 0.0),
                 p.value("preview_s", 0.0),
                 p.contains("preview_latency_s")
@@ -166,7 +199,13 @@ int main(int argc, char** argv) {
       "median %.2f, max %.2f (target 1.5); result %.1f s after the scan ended\n",
       registered, s["photos"].size(), pct(reg, 0.5), pct(preview, 0.5), pct(latency, 0.5),
       latency.empty() ? -1 : *std::max_element(latency.begin(), latency.end()), total_s - scan_s);
+  std::printf("shot angle error deg (recorded against true, |.|) median %.4f, max %.4f over %zu\n",
+              pct(shot_err, 0.5),
+              shot_err.empty() ? -1 : *std::max_element(shot_err.begin(), shot_err.end()),
+              shot_err.size());
   std::ofstream(json_path) << json{{"line_rate_hz", rate},
+                                   {"shot_error_deg_median", pct(shot_err, 0.5)},
+                                   {"shot_error_deg", shot_err},
                                    {"lines", last_lines},
                                    {"scan_s", scan_s},
                                    {"stored_lines_per_s", last_lines / scan_s},

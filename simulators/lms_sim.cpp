@@ -133,6 +133,11 @@ bool LmsSimulator::session(const Link& link) {
   const auto period = o_.line_rate_hz > 0 ? std::chrono::duration<double>(1.0 / o_.line_rate_hz)
                                           : std::chrono::duration<double>(0);
   auto due = Clock::now();
+  // The instrument's timer counts from the scan's start (ST); each line's
+  // reading, at its first point, is kept for resends.
+  auto scan_start = due;
+  std::vector<uint32_t> line_ticks(size_t(std::max(scan_.cols, 0)), 0);
+  const double sweep_s = period.count() / 4;  // the mirror sweeps a line in a quarter period
   // 8N1: ten bits on the line per byte.
   const double bytes_per_s = !link.socket && o_.baud > 0 ? o_.baud / 10.0 : 0;
   auto next_free = Clock::now();
@@ -165,8 +170,9 @@ bool LmsSimulator::session(const Link& link) {
       rec.line = static_cast<uint32_t>(c);
       rec.mask = mask;
       rec.frame_angle_ugon4 = to_ugon4(-scan_.azimuth_rad(scan_.rows / 2, c));
-      // The mirror sweeps a line in a quarter of the line period.
-      rec.timer_10us = static_cast<uint32_t>(c * 4000 + f * 1000 / scan_.rows);
+      rec.timer_10us =
+          line_ticks[size_t(c)] +
+          static_cast<uint32_t>(std::lround(sweep_s * 1e5 * f / std::max(scan_.rows, 1)));
       rec.first_point = static_cast<uint16_t>(f);
       rec.line_points = static_cast<uint16_t>(scan_.rows);
       rec.resent = resent;
@@ -212,7 +218,7 @@ bool LmsSimulator::session(const Link& link) {
     if (moving) wait_ms = std::min(wait_ms, ms_until(arrive));
     if (moving && Clock::now() >= arrive) {
       moving = false;
-      head_ugon4_ = move_target;
+      hold_head(double(move_target));
       if (!send_text(lms::encode_reply({"PA", ""}))) return true;
       continue;
     }
@@ -263,7 +269,7 @@ bool LmsSimulator::session(const Link& link) {
           } else {
             next = static_cast<int>(first);
             scanning = next < lines;
-            due = Clock::now();
+            due = scan_start = Clock::now();
           }
         } else if (name == "BK") {
           const int64_t b = arg(0, -1);
@@ -288,7 +294,8 @@ bool LmsSimulator::session(const Link& link) {
           rep.value = std::string(scanning ? "SCANNING"
                                   : moving ? "MOVING"
                                            : "IDLE") +
-                      "," + std::to_string(next) + "," + std::to_string(head_ugon4_.load());
+                      "," + std::to_string(next) + "," +
+                      std::to_string(std::lround(head_ugon4_at(Clock::now())));
         } else if (name == "PA") {
           if (cmd->args.size() != 1) {
             rep.value = "ERR:SYNTAX";
@@ -297,9 +304,12 @@ bool LmsSimulator::session(const Link& link) {
           } else {
             // Turns the short way at the head's speed; the reply comes on arrival.
             move_target = cmd->args[0];
-            const double deg = std::abs(double(move_target - head_ugon4_)) * 360.0 / 400.0 / 1e4;
-            arrive = Clock::now() + std::chrono::duration_cast<Clock::duration>(
-                                        std::chrono::duration<double>(deg / o_.head_deg_per_s));
+            const auto now = Clock::now();
+            const double from = head_ugon4_at(now);
+            const double deg = std::abs(double(move_target) - from) * 360.0 / 400.0 / 1e4;
+            arrive = now + std::chrono::duration_cast<Clock::duration>(
+                               std::chrono::duration<double>(deg / o_.head_deg_per_s));
+            turn_head(now, from, arrive, double(move_target));
             moving = true;
             continue;
           }
@@ -324,7 +334,23 @@ bool LmsSimulator::session(const Link& link) {
       return true;
     if (next == o_.faults.stall_at_line && o_.faults.stall_ms > 0)
       std::this_thread::sleep_for(std::chrono::milliseconds(o_.faults.stall_ms));
-    head_ugon4_ = to_ugon4(-scan_.azimuth_rad(scan_.rows / 2, next));
+    // The head turns steadily: through this line's angle at its time, on
+    // to the next line's one period later (paced, during the frame). A
+    // link too slow for the line rate holds the instrument back: the line
+    // is scanned when it can go, and the head waits at the next line's
+    // angle meanwhile.
+    const auto line_time = period.count() > 0 ? std::max(due, Clock::now()) : Clock::now();
+    const double here = to_ugon4(-scan_.azimuth_rad(scan_.rows / 2, next));
+    if (period.count() > 0 && next + 1 < lines) {
+      // The short way, where the angle wraps.
+      const double there =
+          here + std::remainder(to_ugon4(-scan_.azimuth_rad(scan_.rows / 2, next + 1)) - here, 4e6);
+      turn_head(line_time, here, line_time + std::chrono::duration_cast<Clock::duration>(period),
+                there);
+    } else
+      hold_head(here);
+    line_ticks[size_t(next)] = static_cast<uint32_t>(
+        std::llround(std::chrono::duration<double>(line_time - scan_start).count() * 1e5));
     if (!send_points(next, 0, scan_.rows, false)) return true;
     ++lines_sent_;
     ++next;
@@ -340,6 +366,25 @@ bool LmsSimulator::session(const Link& link) {
     }
   }
   return true;
+}
+
+void LmsSimulator::turn_head(Clock::time_point t0, double from, Clock::time_point t1, double to) {
+  std::lock_guard lock(head_m_);
+  head_ = {t0, t1, from, to};
+}
+
+void LmsSimulator::hold_head(double at_ugon4) {
+  const auto now = Clock::now();
+  turn_head(now, at_ugon4, now, at_ugon4);
+}
+
+double LmsSimulator::head_ugon4_at(Clock::time_point t) const {
+  std::lock_guard lock(head_m_);
+  if (t <= head_.t0) return head_.from;
+  if (t >= head_.t1) return head_.to;
+  const double u = std::chrono::duration<double>(t - head_.t0).count() /
+                   std::chrono::duration<double>(head_.t1 - head_.t0).count();
+  return head_.from + (head_.to - head_.from) * u;
 }
 
 Result<PtyLine> PtyLine::create(const std::string& link_path) {

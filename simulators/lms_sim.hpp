@@ -7,7 +7,9 @@
 #pragma once
 
 #include <atomic>
+#include <chrono>
 #include <cstdint>
+#include <mutex>
 #include <string>
 #include <vector>
 
@@ -69,9 +71,15 @@ class LmsSimulator {
   void serve(PtyLine& line);
   void stop() { stop_ = true; }
   int lines_sent() const { return lines_sent_; }
-  // Where the head points now, clockwise degrees (the frame angle of the
-  // line being scanned, or where PA turned it).
-  double head_deg() const { return double(head_ugon4_.load()) * 360.0 / 400.0 / 1e4; }
+  // Where the head points at `t`, clockwise degrees. It turns steadily
+  // during a paced frame (through each line's frame angle at the line's
+  // time, which its records' timer gives) and at head_deg_per_s for PA; it
+  // steps from line to line only when the lines go as fast as the link
+  // takes them.
+  double head_deg_at(std::chrono::steady_clock::time_point t) const {
+    return head_ugon4_at(t) * 360.0 / 400.0 / 1e4;
+  }
+  double head_deg() const { return head_deg_at(std::chrono::steady_clock::now()); }
 
  private:
   struct Link {
@@ -83,7 +91,18 @@ class LmsSimulator {
   LmsSimOptions o_;
   std::atomic<bool> stop_{false};
   std::atomic<int> lines_sent_{0};
-  std::atomic<int64_t> head_ugon4_{0};  // the head's angle, kept across connections
+  // The head's motion (kept across connections): from `from` at t0 to `to`
+  // at t1, steadily, in 10^-4 gon.
+  struct HeadMotion {
+    std::chrono::steady_clock::time_point t0{}, t1{};
+    double from = 0, to = 0;
+  };
+  void turn_head(std::chrono::steady_clock::time_point t0, double from,
+                 std::chrono::steady_clock::time_point t1, double to);
+  void hold_head(double at_ugon4);
+  double head_ugon4_at(std::chrono::steady_clock::time_point t) const;
+  mutable std::mutex head_m_;
+  HeadMotion head_;
   size_t next_drop_ = 0;
   int records_ = 0;
 };

@@ -116,7 +116,7 @@ int run_rig(const RigSimOptions& o, const std::atomic<bool>& stop) {
   vo.seed = o.seed;
   V4l2SimDevice camera(render, vo);
   camera.set_trigger_mode(gpio_trigger);
-  camera.set_pan_source([&scanner] { return scanner.head_deg(); });
+  camera.set_pan_source([&scanner](auto t) { return scanner.head_deg_at(t); });
   const std::string truth_dir = o.truth_dir;
   camera.on_frame([&camera_at, truth_dir](uint32_t sequence, double pan_deg) {
     if (truth_dir.empty()) return;

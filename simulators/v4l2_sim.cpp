@@ -68,7 +68,8 @@ V4l2SimDevice::V4l2SimDevice(FrameSource source, V4l2SimOptions options)
     : source_(std::move(source)),
       o_(std::move(options)),
       pixelformat_(V4L2_PIX_FMT_MJPEG),
-      size_(o_.sizes.at(0)) {}
+      size_(o_.sizes.at(0)),
+      trigger_rng_(o_.seed) {}
 
 V4l2SimDevice::~V4l2SimDevice() = default;
 
@@ -395,13 +396,24 @@ void V4l2SimDevice::make_frames_locked() {
       std::lock_guard t(trig_m_);
       edges.swap(triggers_);
     }
-    for (const auto& [when, pan] : edges) {
+    std::vector<std::pair<Clock::time_point, double>> later;
+    for (const auto& [exposed, pan] : edges) {
+      // Complete one frame time after its exposure started.
+      const auto complete = exposed + period;
+      if (complete > now) {
+        later.emplace_back(exposed, pan);
+        continue;
+      }
       ++sequence_;
       if (queue_.empty()) continue;  // no buffer: the frame is lost, as on a device
       const int i = queue_.front();
       queue_.erase(queue_.begin());
-      render_into_locked(buffers_[size_t(i)], when, pan);
+      render_into_locked(buffers_[size_t(i)], complete, pan);
       done_.push_back(i);
+    }
+    if (!later.empty()) {
+      std::lock_guard t(trig_m_);
+      triggers_.insert(triggers_.begin(), later.begin(), later.end());
     }
     return;
   }
@@ -418,7 +430,7 @@ void V4l2SimDevice::make_frames_locked() {
     double pan = pan_deg_;
     {
       std::lock_guard t(trig_m_);
-      if (pan_now_) pan = pan_now_();
+      if (pan_at_) pan = pan_at_(when - period);  // where the exposure started
     }
     render_into_locked(buffers_[size_t(i)], when, pan);
     done_.push_back(i);
@@ -466,9 +478,9 @@ void V4l2SimDevice::set_pan_deg(double pan_deg) {
   pan_deg_ = pan_deg;
 }
 
-void V4l2SimDevice::set_pan_source(std::function<double()> pan_now) {
+void V4l2SimDevice::set_pan_source(std::function<double(Clock::time_point)> pan_at) {
   std::lock_guard t(trig_m_);
-  pan_now_ = std::move(pan_now);
+  pan_at_ = std::move(pan_at);
 }
 
 void V4l2SimDevice::on_frame(std::function<void(uint32_t, double)> hook) {
@@ -487,8 +499,13 @@ void V4l2SimDevice::set_trigger_mode(bool on) {
 void V4l2SimDevice::trigger() {
   {
     std::lock_guard t(trig_m_);
-    if (trigger_mode_ && streaming_)
-      triggers_.emplace_back(Clock::now(), pan_now_ ? pan_now_() : pan_deg_.load());
+    if (trigger_mode_ && streaming_) {
+      std::uniform_real_distribution<double> jitter(-o_.trigger_jitter_s, o_.trigger_jitter_s);
+      const double latency = std::max(0.0, o_.trigger_latency_s + jitter(trigger_rng_));
+      const auto exposed = Clock::now() + std::chrono::duration_cast<Clock::duration>(
+                                              std::chrono::duration<double>(latency));
+      triggers_.emplace_back(exposed, pan_at_ ? pan_at_(exposed) : pan_deg_.load());
+    }
   }
   cv_.notify_all();
 }

@@ -15,6 +15,7 @@
 #include <memory>
 #include <mutex>
 #include <opencv2/core.hpp>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -29,6 +30,10 @@ struct V4l2SimOptions {
   std::vector<cv::Size> sizes{{1536, 1024}, {768, 512}};  // offered, largest first
   double fps = 15;
   uint32_t seed = 1;
+  // From a trigger edge to the start of the exposure: a machine-vision
+  // camera's few milliseconds, drawn uniformly within the jitter each time.
+  // The frame is complete (and can be dequeued) one frame time later.
+  double trigger_latency_s = 0.002, trigger_jitter_s = 0.0005;
 };
 
 // Renders the view at a pan angle (BGR, at the largest offered size or any
@@ -56,10 +61,11 @@ class V4l2SimDevice final : public V4l2Syscalls {
 
   // The world around it.
   void set_pan_deg(double pan_deg);
-  // Where the head points now, asked at each trigger edge and each
-  // free-running exposure (instead of set_pan_deg): the simulated rig reads
-  // the scanner simulator's head.
-  void set_pan_source(std::function<double()> pan_now);
+  // Where the head points at a time, asked for each exposure's start
+  // (instead of set_pan_deg): the simulated rig reads the scanner
+  // simulator's head. A triggered exposure starts a little after its edge,
+  // so the head is asked a few milliseconds ahead.
+  void set_pan_source(std::function<double(std::chrono::steady_clock::time_point)> pan_at);
   // Called for every frame made, with its sequence number and the pan angle
   // it shows (the simulated rig's ground truth).
   void on_frame(std::function<void(uint32_t sequence, double pan_deg)> hook);
@@ -114,8 +120,10 @@ class V4l2SimDevice final : public V4l2Syscalls {
   std::vector<int> queue_;  // queued buffer indices, in order
   std::vector<int> done_;   // filled, waiting for DQBUF, in order
   std::mutex trig_m_;       // after m_ when both are held
-  std::vector<std::pair<std::chrono::steady_clock::time_point, double>> triggers_;  // with the pan
-  std::function<double()> pan_now_;                                                 // under trig_m_
+  // Exposures triggered, by their start, with the pan angle then.
+  std::vector<std::pair<std::chrono::steady_clock::time_point, double>> triggers_;
+  std::function<double(std::chrono::steady_clock::time_point)> pan_at_;  // under trig_m_
+  std::mt19937 trigger_rng_;                                             // under trig_m_
   std::function<void(uint32_t, double)> on_frame_;
   std::chrono::steady_clock::time_point next_frame_{};
   uint32_t sequence_ = 0;

@@ -4,6 +4,7 @@
 // its data, and the faults are counted.
 #include <gtest/gtest.h>
 
+#include <set>
 #include <thread>
 
 #include "drivers/scanner.hpp"
@@ -220,6 +221,42 @@ TEST(LmsZ210Tcp, TurnsTheHeadAndReportsItsStatus) {
   ASSERT_TRUE(st);
   EXPECT_EQ(st->state, ScannerStatus::State::kScanning);
   EXPECT_FALSE(scanner->move_to(10, 1s)) << "the head cannot be sent elsewhere mid-frame";
+}
+
+TEST(LmsZ210Tcp, APacedFrameTurnsTheHeadSteadilyAndTimesItsLinesByTheInstrumentsClock) {
+  // 50 lines/s over lines 0.01 rad apart: the head turns 0.5 rad/s, through
+  // each line's angle at the time its records' timer gives.
+  const Scan scan = test_scan(20, 60);
+  sim::LmsSimOptions so;
+  so.line_rate_hz = 50;
+  TcpScan rig(scan, so, {});
+  ASSERT_TRUE(rig.start());
+  std::vector<ScanLine> got;
+  std::vector<double> head;  // sampled every 2 ms while the lines come
+  const auto give_up = std::chrono::steady_clock::now() + 10s;
+  while (!rig.scanner->finished() && std::chrono::steady_clock::now() < give_up) {
+    auto line = rig.scanner->next_line(2ms);
+    ASSERT_TRUE(line) << line.error().message;
+    if (*line) got.push_back(std::move(**line));
+    if (!got.empty() && got.size() < 50) head.push_back(rig.simulator.head_deg());
+  }
+  ASSERT_EQ(got.size(), 60u);
+  for (size_t k = 1; k < got.size(); ++k)
+    EXPECT_NEAR(got[k].timer_s - got[0].timer_s, double(k) / 50, 1e-4) << "line " << k;
+  // Steadily: never back, and not in steps of a line (a head that jumped
+  // from line to line would show about one angle per 20 ms, ten samples).
+  ASSERT_GT(head.size(), 200u);
+  std::set<long> distinct;
+  for (size_t i = 0; i < head.size(); ++i) {
+    if (i > 0) {
+      EXPECT_GE(head[i], head[i - 1] - 1e-9);
+    }
+    distinct.insert(std::lround(head[i] * 1e5));
+  }
+  EXPECT_GT(distinct.size(), head.size() / 2);
+  const double rate = (head.back() - head.front()) / (double(head.size() - 1) * 2e-3);
+  EXPECT_GT(rate, 0.5 * 180 / M_PI * 0.6);  // the samples are 2 ms apart at least
+  EXPECT_LT(rate, 0.5 * 180 / M_PI * 1.05);
 }
 
 TEST(LmsZ210Tcp, RefusedCommandsAndAGoneScannerAreErrors) {

@@ -164,9 +164,36 @@ TEST(V4l2Sim, TriggerModeGivesOneFramePerTrigger) {
   auto frame = cam->next_frame(1s);
   ASSERT_TRUE(frame) << frame.error().message;
   trigger.join();
-  const auto lag = frame->exposed + std::chrono::milliseconds(1000 / 30) - fired;
-  EXPECT_LT(std::chrono::abs(lag), 5ms);
+  // The exposure starts a camera's latency after the edge (2 +- 0.5 ms).
+  const auto lag = frame->exposed - fired;
+  EXPECT_GT(lag, 1ms);
+  EXPECT_LT(lag, 5ms);
   EXPECT_FALSE(cam->next_frame(100ms)) << "one trigger, one frame";
+}
+
+TEST(V4l2Sim, ATriggeredFrameShowsWhereTheHeadIsWhenTheExposureStarts) {
+  // A head turning at 100 deg/s: the 2 ms from the edge to the exposure
+  // are 0.2 deg, which a camera that looked at the edge would not show.
+  sim::V4l2SimOptions o = small_device();
+  o.trigger_jitter_s = 0;
+  sim::V4l2SimDevice dev(pattern, o);
+  const auto t0 = Clock::now();
+  dev.set_pan_source(
+      [t0](Clock::time_point t) { return 100.0 * std::chrono::duration<double>(t - t0).count(); });
+  std::vector<double> shown;
+  dev.on_frame([&](uint32_t, double pan) { shown.push_back(pan); });
+  dev.set_trigger_mode(true);
+  auto cam = make_v4l2_camera("/dev/video-sim0", dev);
+  ASSERT_TRUE(cam->open({640, 480, PixelFormat::kMjpeg}));
+  std::this_thread::sleep_for(20ms);
+  const double at_edge = 100.0 * std::chrono::duration<double>(Clock::now() - t0).count();
+  dev.trigger();
+  auto frame = cam->next_frame(1s);
+  ASSERT_TRUE(frame) << frame.error().message;
+  ASSERT_EQ(shown.size(), 1u);
+  EXPECT_NEAR(shown[0] - at_edge, 0.2, 0.02);
+  // And its timestamp is that exposure's start.
+  EXPECT_NEAR(100.0 * std::chrono::duration<double>(frame->exposed - t0).count(), shown[0], 0.01);
 }
 
 TEST(V4l2Sim, SurvivesDamagedFramesLostSignalAndAQuietDevice) {
