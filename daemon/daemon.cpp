@@ -15,6 +15,7 @@
 
 #include "config/rig_config.hpp"
 #include "daemon/control.hpp"
+#include "daemon/head_track.hpp"
 #include "daemon/notify.hpp"
 #include "daemon/processor.hpp"
 #include "daemon/session.hpp"
@@ -459,7 +460,7 @@ class DaemonImpl final : public Daemon {
     old.reset();
     {
       std::lock_guard lock(angles_m_);
-      angles_.clear();
+      head_ = HeadTrack();
     }
     lines_this_run_ = 0;
     scan_started_ = Clock::now();
@@ -525,8 +526,7 @@ class DaemonImpl final : public Daemon {
         ++lines_this_run_;
         {
           std::lock_guard lock(angles_m_);
-          angles_.emplace_back(line.received, sweep);
-          if (angles_.size() > 256) angles_.pop_front();
+          head_.add(line, sweep);
         }
         fire_shots(sweep);
       }
@@ -764,17 +764,7 @@ class DaemonImpl final : public Daemon {
 
   double angle_at(Clock::time_point t) {
     std::lock_guard lock(angles_m_);
-    if (angles_.empty()) return NAN;
-    if (angles_.size() == 1) return angles_.back().second;
-    size_t k = 1;
-    while (k + 1 < angles_.size() && angles_[k].first < t) ++k;
-    const auto& [t0, a0] = angles_[k - 1];
-    const auto& [t1, a1] = angles_[k];
-    const double span = std::chrono::duration<double>(t1 - t0).count();
-    if (span <= 0) return a1;
-    // Beyond the last line by at most half a second: the head turns on.
-    const double u = std::min(std::chrono::duration<double>(t - t0).count(), span + 0.5) / span;
-    return a0 + (a1 - a0) * std::max(0.0, u);
+    return head_.angle_at(t);
   }
 
   // ---- state -----------------------------------------------------------------
@@ -929,7 +919,7 @@ class DaemonImpl final : public Daemon {
   std::optional<Session> session_;
 
   std::mutex angles_m_;
-  std::deque<std::pair<Clock::time_point, double>> angles_;  // recent lines: when, head angle
+  HeadTrack head_;  // the recent lines' head angles and times
 
   std::mutex camera_m_;
   std::condition_variable camera_cv_;

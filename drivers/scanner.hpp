@@ -22,9 +22,13 @@ struct FrameConfig {
 };
 
 struct ScanLine {
-  uint32_t line = 0;             // number in the frame
-  double frame_angle_deg = 0;    // head angle, clockwise from +x seen from above
-  double timer_s = 0;            // instrument time at the first point
+  uint32_t line = 0;           // number in the frame
+  double frame_angle_deg = 0;  // head angle, clockwise from +x seen from above
+  double timer_s = 0;          // instrument time at the first point
+  // How long the link took to carry the line's records (their bytes at the
+  // link's character time; 0 over TCP): `received` less this is about
+  // when the instrument sent it.
+  double transfer_s = 0;
   std::vector<float> range_m;    // 0: no return
   std::vector<float> amplitude;  // 0..1
   std::vector<float> line_angle_deg;

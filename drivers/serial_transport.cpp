@@ -49,6 +49,10 @@ class SerialTransport final : public Transport {
   }
   bool is_open() const override { return static_cast<bool>(port_); }
   void close() override { port_.reset(); }
+  double seconds_per_byte() const override {
+    const int bits = 1 + o_.data_bits + (o_.parity == Parity::kNone ? 0 : 1) + o_.stop_bits;
+    return o_.baud > 0 ? double(bits) / o_.baud : 0;
+  }
 
   Result<void> open() override {
     close();

@@ -26,6 +26,10 @@ class Transport {
   // All of the bytes, or an error (timeout included; then closed).
   virtual Result<void> write(std::span<const uint8_t> bytes, std::chrono::milliseconds timeout) = 0;
   virtual std::string describe() const = 0;
+  // How long the link takes to carry one byte: a serial line's character
+  // time (start, data, parity and stop bits at its baud rate); 0 where that
+  // is too short to matter (TCP).
+  virtual double seconds_per_byte() const { return 0; }
 };
 
 // An owned file descriptor.

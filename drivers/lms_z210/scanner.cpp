@@ -163,6 +163,7 @@ class LmsZ210 final : public Scanner {
     std::vector<int32_t> line_angle_ugon4;
     std::vector<uint8_t> have;
     int missing = 0;
+    size_t bytes = 0;  // of the records first sent that brought its points
   };
   // Stream positions: (line, point) packed so that they order as the stream.
   static uint64_t pos(uint32_t line, uint32_t point) { return (uint64_t(line) << 16) | point; }
@@ -203,6 +204,10 @@ class LmsZ210 final : public Scanner {
       p.frame_angle_ugon4 = r.frame_angle_ugon4;
       p.timer_10us = r.timer_10us;
     }
+    // The first sending's records only: they left the instrument one after
+    // the other from the line's time, so the line came no sooner than
+    // their bytes take (a resend's wait is longer than its own bytes).
+    if (!r.resent) p.bytes += lms::kHeaderBytes + n * lms::point_bytes(r.mask) + lms::kCrcBytes;
     bool fresh = false;
     for (size_t i = 0; i < n; ++i) {
       const size_t k = r.first_point + i;
@@ -302,6 +307,7 @@ class LmsZ210 final : public Scanner {
     l.frame_angle_deg = deg_of(p.frame_angle_ugon4);
     l.timer_s = p.timer_10us * 1e-5;
     l.received = now;
+    l.transfer_s = double(p.bytes) * link_->seconds_per_byte();
     l.range_m.reserve(p.range_mm.size());
     for (uint32_t mm : p.range_mm) l.range_m.push_back(float(mm) / 1000.f);
     for (uint16_t a : p.amplitude) l.amplitude.push_back(float(a) / 65535.f);

@@ -13,6 +13,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <opencv2/imgcodecs.hpp>
@@ -323,6 +324,21 @@ TEST_F(Rig, OverASerialLinkEveryLineArrivesInOrderAndTheScanEnds) {
   EXPECT_EQ(scan->valid_count(), truth->valid_count());
   EXPECT_NE(slurp(dir_ + "/rig.log").find("serial " + dir_ + "/scanner.tty"), std::string::npos)
       << slurp(dir_ + "/rig.log");
+  // Each line takes the serial line milliseconds to carry (its bytes at
+  // 921600 baud) while the head turns 43 deg/s: the angle of each shot
+  // comes from the instrument's times, not from when its lines arrived.
+  const auto pans = truth_pans();
+  for (const json& p : s["photos"]) {
+    char name[16];
+    std::snprintf(name, sizeof name, "/photos/%02d.json", p["index"].get<int>());
+    const json meta = json::parse(slurp(s["session_dir"].get<std::string>() + name));
+    ASSERT_TRUE(pans.count(meta["sequence"].get<uint32_t>())) << meta.dump();
+    const double err = std::remainder(
+        meta["pan_deg"].get<double>() - pans.at(meta["sequence"].get<uint32_t>()), 360.0);
+    std::printf("photo %d: recorded %.4f deg from the head's angle at the exposure\n",
+                p["index"].get<int>(), err);
+    EXPECT_LT(std::abs(err), 0.05) << "photo " << p["index"];
+  }
 }
 
 TEST_F(Rig, KillNineMidScanThenResumeKeepsEveryIntactLineAndCompletes) {

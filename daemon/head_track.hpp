@@ -1,0 +1,84 @@
+// Where the scanner's head pointed at a moment of the host's clock, from
+// the lines so far: the angle of each shot the daemon records.
+//
+// Each line gives the head's frame angle at the instrument's time of its
+// first point (the records' timer). The instrument's clock is put on the
+// host's by the smallest delay seen so far: a line's arrival, less the
+// time the link took to carry its bytes, less its timer. Lines that wait in
+// a buffer or behind a slow link only arrive later than that, so they do
+// not move the estimate, and a shot between two lines is placed by the
+// instrument's own times, not by when the lines happened to arrive.
+// An instrument whose timer does not advance from line to line is timed
+// by the lines' arrivals instead.
+#pragma once
+
+#include <chrono>
+#include <cmath>
+#include <deque>
+#include <optional>
+#include <utility>
+
+#include "drivers/scanner.hpp"
+
+namespace scanrig {
+
+class HeadTrack {
+ public:
+  using Clock = std::chrono::steady_clock;
+
+  void clear() {
+    lines_.clear();
+    offset_s_.reset();
+  }
+
+  // A line's head angle (`angle_deg`, in the daemon's sweep).
+  void add(const ScanLine& line, double angle_deg) {
+    const double sent_s = seconds(line.received) - line.transfer_s;
+    if (by_timer_ && !lines_.empty() && line.timer_s <= lines_.back().first) {
+      if (line.timer_s == lines_.back().first) {
+        by_timer_ = false;  // a timer that stands still times nothing
+        clear();
+      } else {
+        clear();  // the instrument's timer restarted: a new scan, or it wrapped
+      }
+    }
+    if (!by_timer_) {
+      lines_.emplace_back(sent_s, angle_deg);
+    } else {
+      const double offset = sent_s - line.timer_s;
+      if (!offset_s_ || offset < *offset_s_) offset_s_ = offset;
+      lines_.emplace_back(line.timer_s, angle_deg);
+    }
+    if (lines_.size() > kKept) lines_.pop_front();
+  }
+
+  // The head's angle at `t`: between the two lines around it, or on from
+  // the last two at their rate for at most half a second. NAN without
+  // lines.
+  double angle_at(Clock::time_point t) const {
+    if (lines_.empty()) return NAN;
+    if (lines_.size() == 1) return lines_.back().second;
+    const double at = by_timer_ ? seconds(t) - offset_s_.value_or(0) : seconds(t);
+    size_t k = 1;
+    while (k + 1 < lines_.size() && lines_[k].first < at) ++k;
+    const auto& [t0, a0] = lines_[k - 1];
+    const auto& [t1, a1] = lines_[k];
+    const double span = t1 - t0;
+    if (span <= 0) return a1;
+    const double u = std::min(at - t0, span + 0.5) / span;
+    return a0 + (a1 - a0) * std::max(0.0, u);
+  }
+
+  bool timed_by_instrument() const { return by_timer_; }
+
+ private:
+  static constexpr size_t kKept = 256;  // lines: seconds of a frame at any line rate
+  static double seconds(Clock::time_point t) {
+    return std::chrono::duration<double>(t.time_since_epoch()).count();
+  }
+  std::deque<std::pair<double, double>> lines_;  // time (the instrument's or the host's), angle
+  std::optional<double> offset_s_;               // the host's seconds less the instrument's
+  bool by_timer_ = true;
+};
+
+}  // namespace scanrig

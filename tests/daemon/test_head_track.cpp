@@ -1,0 +1,80 @@
+// The head's angle at a shot, from lines that arrive late and unevenly.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "daemon/head_track.hpp"
+
+namespace scanrig {
+namespace {
+
+using Clock = HeadTrack::Clock;
+
+Clock::time_point at(double s) {
+  return Clock::time_point(
+      std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(1000.0 + s)));
+}
+
+ScanLine line(double timer_s, double received_s, double transfer_s = 0) {
+  ScanLine l;
+  l.timer_s = timer_s;
+  l.received = at(received_s);
+  l.transfer_s = transfer_s;
+  return l;
+}
+
+// A head turning 4 deg/s from 10 deg, lines every 50 ms, scanned from
+// host time 5 s on (instrument time 0 then).
+constexpr double kRate = 4, kStart = 10, kHostStart = 5;
+double true_angle(double host_s) { return kStart + kRate * (host_s - kHostStart); }
+
+TEST(HeadTrack, LinesThatArriveInBurstsStillPlaceAShotByTheInstrumentsTimes) {
+  // Lines held back in a buffer and let go four at a time, 0-150 ms late;
+  // the first one came straight through (1 ms).
+  HeadTrack h;
+  for (int k = 0; k < 40; ++k) {
+    const double timer = 0.05 * k;
+    const double host_line = kHostStart + timer;
+    const double received =
+        k == 0 ? host_line + 0.001 : kHostStart + 0.05 * (k / 4 * 4 + 3) + 0.001;
+    h.add(line(timer, received), true_angle(host_line));
+  }
+  // Shots between lines 20 and 21, and beyond the last line.
+  for (const double shot : {kHostStart + 1.012, kHostStart + 1.037, kHostStart + 1.98})
+    EXPECT_NEAR(h.angle_at(at(shot)), true_angle(shot), kRate * 0.0015) << shot;
+  EXPECT_TRUE(h.timed_by_instrument());
+}
+
+TEST(HeadTrack, ASlowLinksTransferTimeIsTakenOff) {
+  // A serial line: each line takes 30 ms to carry, so it arrives 30 ms
+  // after the instrument sent it, at its first point.
+  HeadTrack h;
+  for (int k = 0; k < 20; ++k) {
+    const double timer = 0.05 * k;
+    h.add(line(timer, kHostStart + timer + 0.030, 0.030), true_angle(kHostStart + timer));
+  }
+  const double shot = kHostStart + 0.96;
+  EXPECT_NEAR(h.angle_at(at(shot)), true_angle(shot), 1e-6);
+}
+
+TEST(HeadTrack, ATimerThatStandsStillIsReplacedByTheArrivals) {
+  HeadTrack h;
+  for (int k = 0; k < 10; ++k)
+    h.add(line(0, kHostStart + 0.05 * k), true_angle(kHostStart + 0.05 * k));
+  EXPECT_FALSE(h.timed_by_instrument());
+  const double shot = kHostStart + 0.43;
+  EXPECT_NEAR(h.angle_at(at(shot)), true_angle(shot), 1e-6);
+}
+
+TEST(HeadTrack, ARestartedTimerStartsTheTrackAfresh) {
+  HeadTrack h;
+  for (int k = 0; k < 10; ++k) h.add(line(0.05 * k, 1 + 0.05 * k), 100 + k);
+  // The scan restarted (a new ST) at host time 20 s: timer 0 again.
+  for (int k = 0; k < 5; ++k) h.add(line(0.05 * k, 20 + 0.05 * k), 200 + k);
+  EXPECT_NEAR(h.angle_at(at(20.125)), 202.5, 1e-6);
+  EXPECT_TRUE(h.timed_by_instrument());
+  EXPECT_TRUE(std::isnan(HeadTrack().angle_at(at(1))));
+}
+
+}  // namespace
+}  // namespace scanrig
