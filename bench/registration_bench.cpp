@@ -10,7 +10,7 @@
 //                           [--scanner lms-z210|multibeam] [--threads N]
 //                           [--edge-prior-weight W] [--iterations N] [--candidates N]
 //                           [--pan-fallback N] [--scene laboratory|farmhouse]
-//                           [--edge-threshold window|scan]
+//                           [--edge-threshold window|scan] [--scan-scale F]
 // rect-bare: the paper's setting, the rectangle and nothing else (no lens,
 // no rig: `scanrig register --rect` without --config).
 // The bias mode: the final edge refinement started from the best Tsai
@@ -27,6 +27,9 @@
 // always: register_photo_anywhere).
 // --scene: only the stations of the range in that scene (a station's scene
 // follows its seed, below).
+// --scan-scale F: the LMS-Z210's frame at F times its 444 x 1850 points
+// over the same field (0.25-1; 0.5: cells of 0.36 deg, as an operator who
+// scans faster sets it), the photos as before.
 // --scanner multibeam: a 64-row spinning lidar over outdoor scenes with its
 // rig's camera and the lens given (--intrinsics), as its own table.
 // --real: a real frame (scan.ptx, image.png, gt.json) registered with its
@@ -175,6 +178,7 @@ int main(int argc, char** argv) {
   unsigned first_seed = 1000;  // --first-seed: stations first_seed, first_seed + 1, ...
   std::string real_dir = std::string(SCANRIG_SOURCE_DIR) + "/../shared/data/real/pjlab_manual";
   bool multibeam = false;
+  double scan_scale = 1;
   // The target is per photo on one core: OpenCV's own threads off unless
   // asked (--threads 0: all cores). The simulator renders on all of them.
   int threads = 1;
@@ -218,6 +222,9 @@ int main(int argc, char** argv) {
     else if (has_value && !std::strcmp(argv[i], "--edge-threshold") &&
              (!std::strcmp(argv[i + 1], "window") || !std::strcmp(argv[i + 1], "scan")))
       scan_threshold = !std::strcmp(argv[++i], "scan");
+    else if (has_value && !std::strcmp(argv[i], "--scan-scale") && std::atof(argv[i + 1]) >= 0.25 &&
+             std::atof(argv[i + 1]) <= 1)
+      scan_scale = std::atof(argv[++i]);
     else if (has_value && !std::strcmp(argv[i], "--ransac"))
       paper_ransac = !std::strcmp(argv[++i], "paper");
     else {
@@ -257,6 +264,8 @@ int main(int argc, char** argv) {
     if (!only_scene.empty() && !multibeam &&
         only_scene != (so.scene == sim::SceneKind::kFarmhouse ? "farmhouse" : "laboratory"))
       continue;
+    so.scanner.rows = int(std::lround(so.scanner.rows * scan_scale));
+    so.scanner.columns = int(std::lround(so.scanner.columns * scan_scale));
     if (multibeam) {  // outdoors, a landscape camera fixed beside the lidar
       so.scene = sim::SceneKind::kFarmhouse;
       so.mount = sim::MountKind::kLandscape;
