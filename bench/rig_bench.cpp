@@ -10,6 +10,9 @@
 // JSON.
 //
 // Usage: rig_bench [--line-rate HZ] [--photos K] [--seed N] [--json FILE] [--dir DIR]
+//                  [--trigger-delay-us US]
+// --trigger-delay-us: camera_device.trigger_delay_us in the daemon's
+// configuration (0; the simulated camera's is 2000 +- 500).
 // --dir: run in DIR and keep it (the configuration, the session, which is a
 // station dataset for `scanrig process`, and every photo's registration);
 // by default a temporary directory, removed at the end.
@@ -49,6 +52,7 @@ int main(int argc, char** argv) {
   uint32_t seed = 1;
   std::string json_path = "bench-rig.json";
   std::string keep_dir;
+  double trigger_delay_us = 0;
   // Each option takes a value; anything else (--help among them) prints the
   // usage instead of starting a two-minute run.
   for (int i = 1; i < argc; i += 2) {
@@ -63,10 +67,12 @@ int main(int argc, char** argv) {
       json_path = argv[i + 1];
     else if (has_value && !std::strcmp(argv[i], "--dir"))
       keep_dir = argv[i + 1];
+    else if (has_value && !std::strcmp(argv[i], "--trigger-delay-us"))
+      trigger_delay_us = std::atof(argv[i + 1]);
     else {
       std::fprintf(stderr,
                    "usage: rig_bench [--line-rate HZ] [--photos K] [--seed N] [--json FILE] "
-                   "[--dir DIR]\n");
+                   "[--dir DIR] [--trigger-delay-us US]\n");
       return 2;
     }
   }
@@ -86,7 +92,8 @@ int main(int argc, char** argv) {
                         << "[link]\naddress = \"127.0.0.1:" << scanrig::sim::free_loopback_port()
                         << "\"\n"
                         << "[camera_device]\ndevice = \"sim:" << dir.string()
-                        << "/dev.sock\"\ntrigger = \"gpio\"\n"
+                        << "/dev.sock\"\ntrigger = \"gpio\"\ntrigger_delay_us = "
+                        << trigger_delay_us << "\n"
                         << "[gpio]\nchip = \"sim:" << dir.string()
                         << "/dev.sock\"\ntrigger_line = \"CAM_TRIGGER\"\n"
                         << "[storage]\npath = \"" << dir.string() << "/sessions\"\n"

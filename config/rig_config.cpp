@@ -218,6 +218,7 @@ RigConfig parse_tables(const toml::table& root, const std::string& file) {
     r.number("gain", c.camera_device.gain, -1, 1e6);
     r.text("trigger", c.camera_device.trigger, one_of({"grab", "gpio"}));
     r.integer("timeout_ms", c.camera_device.timeout_ms, 10, 600000);
+    r.number("trigger_delay_us", c.camera_device.trigger_delay_us, 0, 1e6);
     r.finish();
   }
   if (const toml::table* t = section("gpio")) {
@@ -354,6 +355,8 @@ std::string format_rig_config(const RigConfig& c) {
     o << "gain = " << c.camera_device.gain << "   # -1: the device's default\n";
     o << "trigger = " << q(c.camera_device.trigger) << "   # grab | gpio\n";
     o << "timeout_ms = " << c.camera_device.timeout_ms << "\n";
+    o << "trigger_delay_us = " << c.camera_device.trigger_delay_us
+      << "   # trigger edge to exposure start\n";
   }
   if (!(c.gpio == d.gpio)) {
     o << "\n[gpio]\n";

@@ -54,6 +54,9 @@ struct CameraDevice {
   double gain = -1;                    // -1: the device's default
   std::string trigger = "grab";  // grab (V4L2 on demand) | gpio (a pulse on gpio.trigger_line)
   int timeout_ms = 2000;         // a frame not there by then is retried, then reported
+  // From the trigger edge to the start of the exposure (the camera's data
+  // sheet): a triggered shot's angle is the head's then.
+  double trigger_delay_us = 0;
   bool operator==(const CameraDevice&) const = default;
 };
 

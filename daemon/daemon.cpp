@@ -718,8 +718,14 @@ class DaemonImpl final : public Daemon {
     SessionPhoto p;
     p.index = job.index;
     p.planned_pan_deg = job.planned_deg;
-    // Where the head was at the exposure: the lines' angles around it.
-    p.pan_deg = job.retake ? job.planned_deg : angle_at(trigger_ ? fired : frame->exposed);
+    // Where the head was at the exposure: the lines' angles around it. A
+    // triggered exposure starts the camera's delay after the edge.
+    const auto exposure_start =
+        trigger_
+            ? fired + std::chrono::duration_cast<Clock::duration>(
+                          std::chrono::duration<double>(cfg_.camera_device.trigger_delay_us * 1e-6))
+            : frame->exposed;
+    p.pan_deg = job.retake ? job.planned_deg : angle_at(exposure_start);
     if (!std::isfinite(p.pan_deg)) p.pan_deg = job.planned_deg;
     p.time_s = std::chrono::duration<double>(fired - scan_started_).count();
     p.sequence = frame->sequence;

@@ -36,6 +36,7 @@ TEST(RigConfig, TheDaemonsSectionsRoundTripAndStayOutOfAStationsRig) {
   c.camera_device.pixel_format = "yuyv";
   c.camera_device.exposure_us = 8000;
   c.camera_device.trigger = "gpio";
+  c.camera_device.trigger_delay_us = 2500;
   c.gpio.trigger_line = "CAM_TRIGGER";
   c.gpio.led_line = "17";
   c.gpio.trigger_pulse_us = 250;
@@ -104,6 +105,8 @@ TEST(RigConfig, StrictFromTheFirstLine) {
   expect_error("[link]\nparity = \"mark\"\n", "key 'link.parity': parity 'mark'");
   expect_error("[link]\nbaud = 12\n", "key 'link.baud'");
   expect_error("[camera_device]\npixel_format = \"rgb\"\n", "key 'camera_device.pixel_format'");
+  expect_error("[camera_device]\ntrigger_delay_us = -1\n",
+               "rig.toml:2: key 'camera_device.trigger_delay_us'");
   expect_error("[gpio]\nled_error = \"fast\"\n", "rig.toml:2: key 'gpio.led_error'");
   expect_error("[gpio]\ntrigger_active_low = 1\n", "must be true or false");
   expect_error("[storage]\npath = \"scans\"\n", "key 'storage.path': must be an absolute path");
