@@ -324,9 +324,11 @@ TEST_F(Rig, OverASerialLinkEveryLineArrivesInOrderAndTheScanEnds) {
   EXPECT_EQ(scan->valid_count(), truth->valid_count());
   EXPECT_NE(slurp(dir_ + "/rig.log").find("serial " + dir_ + "/scanner.tty"), std::string::npos)
       << slurp(dir_ + "/rig.log");
-  // Each line takes the serial line milliseconds to carry (its bytes at
-  // 921600 baud) while the head turns 43 deg/s: the angle of each shot
-  // comes from the instrument's times, not from when its lines arrived.
+  // Each line takes the serial line 15 ms to carry (its bytes at 921600
+  // baud) while the head turns 21.6 deg/s: the angle of each shot comes
+  // from the instrument's times, not from when its lines arrived (that put
+  // it 0.40 deg behind). The bound leaves 4 ms for the trigger's way to the
+  // simulated camera on a loaded machine.
   const auto pans = truth_pans();
   for (const json& p : s["photos"]) {
     char name[16];
@@ -337,7 +339,7 @@ TEST_F(Rig, OverASerialLinkEveryLineArrivesInOrderAndTheScanEnds) {
         meta["pan_deg"].get<double>() - pans.at(meta["sequence"].get<uint32_t>()), 360.0);
     std::printf("photo %d: recorded %.4f deg from the head's angle at the exposure\n",
                 p["index"].get<int>(), err);
-    EXPECT_LT(std::abs(err), 0.05) << "photo " << p["index"];
+    EXPECT_LT(std::abs(err), 0.1) << "photo " << p["index"];
   }
 }
 

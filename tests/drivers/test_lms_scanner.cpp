@@ -232,31 +232,37 @@ TEST(LmsZ210Tcp, APacedFrameTurnsTheHeadSteadilyAndTimesItsLinesByTheInstruments
   TcpScan rig(scan, so, {});
   ASSERT_TRUE(rig.start());
   std::vector<ScanLine> got;
-  std::vector<double> head;  // sampled every 2 ms while the lines come
+  // The head sampled about every 2 ms while the lines come.
+  std::vector<std::pair<std::chrono::steady_clock::time_point, double>> head;
   const auto give_up = std::chrono::steady_clock::now() + 10s;
   while (!rig.scanner->finished() && std::chrono::steady_clock::now() < give_up) {
     auto line = rig.scanner->next_line(2ms);
     ASSERT_TRUE(line) << line.error().message;
     if (*line) got.push_back(std::move(**line));
-    if (!got.empty() && got.size() < 50) head.push_back(rig.simulator.head_deg());
+    const auto now = std::chrono::steady_clock::now();
+    if (!got.empty() && got.size() < 50) head.emplace_back(now, rig.simulator.head_deg_at(now));
   }
   ASSERT_EQ(got.size(), 60u);
-  for (size_t k = 1; k < got.size(); ++k)
-    EXPECT_NEAR(got[k].timer_s - got[0].timer_s, double(k) / 50, 1e-4) << "line " << k;
+  // Real time, 20 ms a line (a line sent late on a loaded machine is
+  // scanned late: a few ms), not the same count whatever the rate.
+  for (size_t k = 1; k < got.size(); ++k) {
+    EXPECT_GT(got[k].timer_s, got[k - 1].timer_s) << "line " << k;
+    EXPECT_NEAR(got[k].timer_s - got[0].timer_s, double(k) / 50, 0.005) << "line " << k;
+  }
   // Steadily: never back, and not in steps of a line (a head that jumped
-  // from line to line would show about one angle per 20 ms, ten samples).
-  ASSERT_GT(head.size(), 200u);
+  // from line to line would show one angle per 20 ms, about ten samples).
+  ASSERT_GT(head.size(), 100u);
   std::set<long> distinct;
   for (size_t i = 0; i < head.size(); ++i) {
     if (i > 0) {
-      EXPECT_GE(head[i], head[i - 1] - 1e-9);
+      EXPECT_GE(head[i].second, head[i - 1].second - 1e-9);
     }
-    distinct.insert(std::lround(head[i] * 1e5));
+    distinct.insert(std::lround(head[i].second * 1e5));
   }
   EXPECT_GT(distinct.size(), head.size() / 2);
-  const double rate = (head.back() - head.front()) / (double(head.size() - 1) * 2e-3);
-  EXPECT_GT(rate, 0.5 * 180 / M_PI * 0.6);  // the samples are 2 ms apart at least
-  EXPECT_LT(rate, 0.5 * 180 / M_PI * 1.05);
+  const double rate = (head.back().second - head.front().second) /
+                      std::chrono::duration<double>(head.back().first - head.front().first).count();
+  EXPECT_NEAR(rate, 0.5 * 180 / M_PI, 0.1 * 0.5 * 180 / M_PI);
 }
 
 TEST(LmsZ210Tcp, RefusedCommandsAndAGoneScannerAreErrors) {

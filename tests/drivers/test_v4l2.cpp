@@ -186,14 +186,20 @@ TEST(V4l2Sim, ATriggeredFrameShowsWhereTheHeadIsWhenTheExposureStarts) {
   auto cam = make_v4l2_camera("/dev/video-sim0", dev);
   ASSERT_TRUE(cam->open({640, 480, PixelFormat::kMjpeg}));
   std::this_thread::sleep_for(20ms);
-  const double at_edge = 100.0 * std::chrono::duration<double>(Clock::now() - t0).count();
+  auto deg_at = [t0](Clock::time_point t) {
+    return 100.0 * std::chrono::duration<double>(t - t0).count();
+  };
+  const auto before = Clock::now();
   dev.trigger();
+  const auto after = Clock::now();
   auto frame = cam->next_frame(1s);
   ASSERT_TRUE(frame) << frame.error().message;
   ASSERT_EQ(shown.size(), 1u);
-  EXPECT_NEAR(shown[0] - at_edge, 0.2, 0.02);
+  // The edge came between `before` and `after`; the exposure 2 ms later.
+  EXPECT_GE(shown[0], deg_at(before) + 0.2 - 1e-6);
+  EXPECT_LE(shown[0], deg_at(after) + 0.2 + 1e-6);
   // And its timestamp is that exposure's start.
-  EXPECT_NEAR(100.0 * std::chrono::duration<double>(frame->exposed - t0).count(), shown[0], 0.01);
+  EXPECT_NEAR(deg_at(frame->exposed), shown[0], 0.01);
 }
 
 TEST(V4l2Sim, SurvivesDamagedFramesLostSignalAndAQuietDevice) {
