@@ -2224,6 +2224,54 @@ cv::Range placement_columns(const Scan& scan, const PlanarTransform& t, double m
   return b - a >= 16 ? cv::Range(a, b) : cv::Range(0, scan.cols);
 }
 
+namespace {
+
+// The finer grid's factor for a placement: photo pixels per cell over the
+// target, to the nearest whole number, 1 to 4. Cells far from square (a
+// multi-beam lidar's rows are three times its columns' step) stay as they
+// are: a grid finer both ways does not make them square, and measured it
+// moved such photos further off (docs/registration.md).
+int grid_factor(const Placement& placement, const RegistrationOptions& opt) {
+  if (!(opt.target_cell_px > 0)) return 1;
+  const double sx = std::abs(placement.transform.sx), sy = std::abs(placement.transform.sy);
+  const double cell_px = std::sqrt(sx * sy);
+  if (!std::isfinite(cell_px) || std::max(sx, sy) > 1.5 * std::min(sx, sy)) return 1;
+  return int(std::clamp(std::lround(cell_px / opt.target_cell_px), 1L, 4L));
+}
+
+// A grid position (col, row) on a grid `k` times finer, and back.
+cv::Point2d to_finer(const cv::Point2d& p, int k) {
+  return {(p.x + 0.5) * k - 0.5, (p.y + 0.5) * k - 0.5};
+}
+cv::Point2d to_coarser(const cv::Point2d& p, int k) {
+  return {(p.x + 0.5) / k - 0.5, (p.y + 0.5) / k - 0.5};
+}
+
+// register_photo_on, on the scan's grid made finer where the scan is
+// coarse for the photo; what is in reflectance pixels comes back on the
+// scan's own grid (the cameras are in the laser frame and need no change).
+RegistrationReport register_on_grid(const Scan& scan, const cv::Mat& photo_bgr,
+                                    const Placement& placement, const RegistrationOptions& opt,
+                                    const std::optional<TsaiCamera>& intrinsics) {
+  const int k = grid_factor(placement, opt);
+  if (k == 1) return register_photo_on(scan, photo_bgr, placement, opt, intrinsics);
+  Placement fine = placement;
+  fine.transform.rect_centre = to_finer(placement.transform.rect_centre, k);
+  fine.transform.sx /= k;
+  fine.transform.sy /= k;
+  RegistrationReport rep = register_photo_on(scan.upsampled(k), photo_bgr, fine, opt, intrinsics);
+  rep.grid_upsampling = k;
+  for (PlanarTransform* t : {&rep.placement.transform, &rep.rescale.transform}) {
+    t->rect_centre = to_coarser(t->rect_centre, k);
+    t->sx *= k;
+    t->sy *= k;
+  }
+  for (Match& m : rep.matches) m.reflectance = to_coarser(m.reflectance, k);
+  return rep;
+}
+
+}  // namespace
+
 RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
                                   const Placement& placement, const RegistrationOptions& opt,
                                   const std::optional<TsaiCamera>& intrinsics) {
@@ -2231,13 +2279,12 @@ RegistrationReport register_photo(const Scan& scan, const cv::Mat& photo_bgr,
                              ? cv::Range(0, scan.cols)
                              : placement_columns(scan, placement.transform, opt.window_margin);
   if (cols.start == 0 && cols.end == scan.cols)
-    return register_photo_on(scan, photo_bgr, placement, opt, intrinsics);
-  // The cameras are in the laser frame and need no change; what is in
-  // reflectance pixels is moved back to the whole scan's columns.
+    return register_on_grid(scan, photo_bgr, placement, opt, intrinsics);
+  // What is in reflectance pixels is moved back to the whole scan's columns.
   Placement local = placement;
   local.transform.rect_centre.x -= cols.start;
   RegistrationReport rep =
-      register_photo_on(scan.columns(cols.start, cols.size()), photo_bgr, local, opt, intrinsics);
+      register_on_grid(scan.columns(cols.start, cols.size()), photo_bgr, local, opt, intrinsics);
   move_columns(rep, cols.start);
   return rep;
 }

@@ -153,6 +153,14 @@ struct RegistrationOptions {
   // from one corner of the photo extrapolates badly (beyond the paper).
   double gate_min_coverage = 0.25;
   double gate_max_rms_px = 5.0;
+  // Beyond the paper: a scan coarser than this many photo pixels to a cell
+  // (at the placement) is registered on its grid upsampled
+  // (Scan::upsampled) by the nearest whole factor, at most 4, so that a
+  // photo's view holds as many cells, and corners, as on the LMS-Z210's
+  // full frame (4.4-4.7 pixels a cell of a 1400 px focal length), where
+  // every default was set. Only for cells about square (within 1.5 : 1 in
+  // photo pixels). 0: never.
+  double target_cell_px = 4.5;
   double gate_mean_edge_px = 0.85;  // capped mean edge distance (reflectance px)
   // The edge contrast (RegistrationReport::edge_contrast) must reach this;
   // a camera in a sharp minimum (contrast at least gate_sharp_edge_contrast)
@@ -199,6 +207,11 @@ struct RegistrationReport {
   std::optional<TsaiCamera> camera;
   std::optional<OpenCvExport> exported;
   Placement placement;
+  // The grid the registration worked on was the scan's this many times
+  // finer each way (RegistrationOptions::target_cell_px). The placement,
+  // the rescaling's transform and the matches are given on the scan's own
+  // grid; the edge distances are in the finer grid's cells.
+  int grid_upsampling = 1;
   RescaleResult rescale;
   int corners = 0;
   int matches_raw = 0, matches_after_cluster_filter = 0, matches_after_displacement_filter = 0;

@@ -36,6 +36,82 @@ Scan Scan::columns(int first, int count) const {
   return s;
 }
 
+Scan Scan::upsampled(int factor) const {
+  if (factor <= 1 || rows < 1 || cols < 1) return *this;
+  Scan s = *this;
+  s.rows = rows * factor;
+  s.cols = cols * factor;
+  s.xyz_m.create(s.rows, s.cols);
+  s.range_m.create(s.rows, s.cols);
+  s.reflectance.create(s.rows, s.cols);
+  s.valid.create(s.rows, s.cols);
+  s.azimuth_rad.create(s.rows, s.cols);
+  s.elevation_rad.create(s.rows, s.cols);
+  if (rgb) s.rgb = cv::Mat_<cv::Vec3b>(s.rows, s.cols);
+  // Where fine index i lies on the coarse grid: the cell below, the next
+  // one and the weight of the next.
+  struct Tap {
+    int i0, i1;
+    float w;
+  };
+  auto taps = [factor](int n_fine, int n) {
+    std::vector<Tap> t(static_cast<size_t>(n_fine));
+    for (int i = 0; i < n_fine; ++i) {
+      const double f = std::clamp((i + 0.5) / factor - 0.5, 0.0, double(n - 1));
+      const int i0 = int(std::floor(f));
+      t[size_t(i)] = {i0, std::min(i0 + 1, n - 1), float(f - i0)};
+    }
+    return t;
+  };
+  const std::vector<Tap> tr = taps(s.rows, rows), tc = taps(s.cols, cols);
+  for (int r = 0; r < s.rows; ++r) {
+    const Tap& a = tr[size_t(r)];
+    for (int c = 0; c < s.cols; ++c) {
+      const Tap& b = tc[size_t(c)];
+      const int rr[4] = {a.i0, a.i0, a.i1, a.i1}, cc[4] = {b.i0, b.i1, b.i0, b.i1};
+      const float w[4] = {(1 - a.w) * (1 - b.w), (1 - a.w) * b.w, a.w * (1 - b.w), a.w * b.w};
+      bool surface = true;
+      float lo = 1e30f, hi = 0;
+      for (int k = 0; k < 4; ++k) {
+        surface = surface && valid(rr[k], cc[k]);
+        lo = std::min(lo, range_m(rr[k], cc[k]));
+        hi = std::max(hi, range_m(rr[k], cc[k]));
+      }
+      surface = surface && hi - lo < 0.05f * hi;
+      if (!surface) {
+        const int nr = a.w < 0.5f ? a.i0 : a.i1, nc = b.w < 0.5f ? b.i0 : b.i1;
+        s.xyz_m(r, c) = xyz_m(nr, nc);
+        s.range_m(r, c) = range_m(nr, nc);
+        s.reflectance(r, c) = reflectance(nr, nc);
+        s.valid(r, c) = valid(nr, nc);
+        s.azimuth_rad(r, c) = azimuth_rad(nr, nc);
+        s.elevation_rad(r, c) = elevation_rad(nr, nc);
+        if (rgb) (*s.rgb)(r, c) = (*rgb)(nr, nc);
+        continue;
+      }
+      cv::Vec3f p(0, 0, 0);
+      float refl = 0, el = 0, daz = 0;
+      const float az0 = azimuth_rad(rr[0], cc[0]);
+      for (int k = 0; k < 4; ++k) {
+        p += w[k] * xyz_m(rr[k], cc[k]);
+        refl += w[k] * reflectance(rr[k], cc[k]);
+        el += w[k] * elevation_rad(rr[k], cc[k]);
+        // Azimuths near +-pi are averaged the short way round.
+        daz += w[k] *
+               float(std::remainder(double(azimuth_rad(rr[k], cc[k]) - az0), 2 * std::numbers::pi));
+      }
+      s.xyz_m(r, c) = p;
+      s.range_m(r, c) = float(cv::norm(p));
+      s.reflectance(r, c) = refl;
+      s.valid(r, c) = 1;
+      s.azimuth_rad(r, c) = float(std::remainder(double(az0 + daz), 2 * std::numbers::pi));
+      s.elevation_rad(r, c) = el;
+      if (rgb) (*s.rgb)(r, c) = (*rgb)(a.w < 0.5f ? a.i0 : a.i1, b.w < 0.5f ? b.i0 : b.i1);
+    }
+  }
+  return s;
+}
+
 int Scan::valid_count() const { return valid.empty() ? 0 : cv::countNonZero(valid); }
 
 cv::Mat Scan::reflectance_image() const {

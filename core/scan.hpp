@@ -38,6 +38,13 @@ struct Scan {
   // Columns [first, first + count) as a scan of their own (copies; the
   // header is kept).
   Scan columns(int first, int count) const;
+  // The grid `factor` times finer each way (cell centres kept: fine cell i
+  // lies at coarse (i + 0.5) / factor - 0.5). Within a surface (the four
+  // cells around a fine one returned, their ranges within 5 %) points,
+  // reflectance and beam angles are interpolated bilinearly; across a depth
+  // jump or beside no return the nearest cell is copied, so no point is
+  // made between two surfaces.
+  Scan upsampled(int factor) const;
 };
 
 }  // namespace scanrig

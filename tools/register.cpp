@@ -241,6 +241,7 @@ Result<void> write_registration(const Scan& scan, const Photo& photo_in, const R
   j["success"] = rep.success;
   j["reason"] = rep.reason;
   j["placement"] = rep.placement.source;
+  j["grid_upsampling"] = rep.grid_upsampling;
   // Without a rectangle or an angle the panorama is searched, with the
   // whole scan's threshold (register_photo_anywhere).
   const bool searched = !in.rect && !pan_of(photo_in, in);

@@ -967,3 +967,49 @@ TEST(Rescale, RecoversAKnownPlanarTransform) {
 
 }  // namespace
 }  // namespace scanrig
+
+namespace scanrig {
+namespace {
+
+// A scan at half the LMS-Z210's resolution (0.36 deg cells, 9 photo pixels
+// a cell): registered on a grid twice as fine, the photo is placed within
+// the target; on the scan's own cells the same photo passed the gate 3.6 px
+// off (bench: --scan-scale 0.5, docs/registration.md).
+TEST(CoarseScan, APhotoOfAHalfResolutionScanIsRegisteredOnAFinerGrid) {
+  sim::StationOptions o;
+  o.seed = 1000;
+  o.photos = 6;
+  o.only_photos = {3};
+  o.scanner.rows = 222;
+  o.scanner.columns = 925;
+  const sim::Station st = sim::simulate_station(o);
+  const sim::Shot& shot = st.shots[3];
+  const double f = st.nominal.camera.focal_px;
+  RegistrationOptions ro;
+  ro.mount = st.nominal.mount;
+  const RegistrationReport rep =
+      register_photo_at_pan(st.scan, shot.image, shot.pan_deg, st.nominal.mount, f, ro);
+  EXPECT_TRUE(rep.success) << rep.reason;
+  ASSERT_TRUE(rep.camera);
+  EXPECT_EQ(rep.grid_upsampling, 2);
+  const double err = median_error(st.scan, shot.truth, *rep.camera);
+  EXPECT_LT(err, 2.0);
+  // What is on the grid comes back on the scan's own cells.
+  EXPECT_GT(rep.placement.transform.sx, 7);
+  for (const Match& m : rep.matches) {
+    EXPECT_GE(m.reflectance.x, -0.5);
+    EXPECT_LT(m.reflectance.x, st.scan.cols);
+    EXPECT_GE(m.reflectance.y, -0.5);
+    EXPECT_LT(m.reflectance.y, st.scan.rows);
+  }
+  // On the scan's own cells it is further off.
+  ro.target_cell_px = 0;
+  const RegistrationReport coarse =
+      register_photo_at_pan(st.scan, shot.image, shot.pan_deg, st.nominal.mount, f, ro);
+  EXPECT_EQ(coarse.grid_upsampling, 1);
+  ASSERT_TRUE(coarse.camera);
+  EXPECT_GT(median_error(st.scan, shot.truth, *coarse.camera), err + 1.0);
+}
+
+}  // namespace
+}  // namespace scanrig
