@@ -1457,13 +1457,25 @@ RegistrationReport::Candidate candidate_of(const RegistrationReport& r, std::str
 }  // namespace
 
 namespace {
+// A report made on one grid (a window of the scan's columns, a finer grid)
+// put on another: the cameras are in the laser frame and need no change;
+// what is in reflectance pixels goes through `to`, and the photo pixels a
+// reflectance pixel spans are multiplied by `scale`. The one list of a
+// report's grid positions.
+template <class To>
+void move_grid(RegistrationReport& r, To to, double scale) {
+  for (PlanarTransform* t : {&r.placement.transform, &r.rescale.transform}) {
+    t->rect_centre = to(t->rect_centre);
+    t->sx *= scale;
+    t->sy *= scale;
+  }
+  for (Match& m : r.matches) m.reflectance = to(m.reflectance);
+}
 // A report made on the scan's columns from `col0`, moved to the whole
-// scan's: the cameras are in the laser frame and need no change; what is
-// in reflectance pixels does.
+// scan's.
 void move_columns(RegistrationReport& r, int col0) {
-  r.placement.transform.rect_centre.x += col0;
-  r.rescale.transform.rect_centre.x += col0;
-  for (Match& m : r.matches) m.reflectance.x += col0;
+  move_grid(
+      r, [col0](const cv::Point2d& p) { return cv::Point2d(p.x + col0, p.y); }, 1);
 }
 // The pan angle, to a tenth of a degree, at which the mount turns the
 // camera closest to rotation R.
@@ -2261,12 +2273,8 @@ RegistrationReport register_on_grid(const Scan& scan, const cv::Mat& photo_bgr,
   fine.transform.sy /= k;
   RegistrationReport rep = register_photo_on(scan.upsampled(k), photo_bgr, fine, opt, intrinsics);
   rep.grid_upsampling = k;
-  for (PlanarTransform* t : {&rep.placement.transform, &rep.rescale.transform}) {
-    t->rect_centre = to_coarser(t->rect_centre, k);
-    t->sx *= k;
-    t->sy *= k;
-  }
-  for (Match& m : rep.matches) m.reflectance = to_coarser(m.reflectance, k);
+  move_grid(
+      rep, [k](const cv::Point2d& p) { return to_coarser(p, k); }, k);
   return rep;
 }
 
