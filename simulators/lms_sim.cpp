@@ -30,18 +30,22 @@ namespace {
 using Clock = std::chrono::steady_clock;
 
 // Writes everything, no faster than `bytes_per_s` (0: as fast as the link
-// takes it), keeping the pace in `next_free` across calls.
+// takes it), keeping the wire's time in `next_free` across calls: the bytes
+// go on the wire from `ready` (when the instrument had them) or when the
+// wire is free, whichever is later. They are handed over in chunks of 5 ms,
+// each when the wire would have carried its last byte, or at once if this
+// process comes late: a byte never reaches the host before the baud rate
+// could bring it, and a process that oversleeps does not slow the wire.
 bool send_all(int fd, bool socket, const uint8_t* p, size_t n, double bytes_per_s,
-              Clock::time_point& next_free) {
+              Clock::time_point& next_free, Clock::time_point ready) {
   const size_t chunk = bytes_per_s > 0 ? std::max<size_t>(1, size_t(bytes_per_s / 200)) : n;
+  if (next_free < ready) next_free = ready;
   while (n > 0) {
     size_t k = std::min(n, chunk);
     if (bytes_per_s > 0) {
-      const auto now = Clock::now();
-      if (next_free < now) next_free = now;
-      std::this_thread::sleep_until(next_free);
       next_free += std::chrono::duration_cast<Clock::duration>(
           std::chrono::duration<double>(double(k) / bytes_per_s));
+      std::this_thread::sleep_until(next_free);
     }
     while (k > 0) {
       const ssize_t w = socket ? ::send(fd, p, k, MSG_NOSIGNAL) : ::write(fd, p, k);
@@ -100,6 +104,7 @@ void LmsSimulator::serve(int listen_fd) {
     const int fd = ::accept(listen_fd, nullptr, nullptr);
     if (fd < 0) continue;
     session(Link{fd, true});
+    hold_head(head_ugon4_at(Clock::now()));  // the host gone, the frame stops
     ::close(fd);
   }
 }
@@ -113,7 +118,9 @@ void LmsSimulator::serve(PtyLine& line) {
       std::this_thread::sleep_for(std::chrono::milliseconds(10));
       continue;
     }
-    if (!session(Link{line.master(), false})) {
+    const bool dropped = !session(Link{line.master(), false});
+    hold_head(head_ugon4_at(Clock::now()));  // the host gone, the frame stops
+    if (dropped) {
       if (auto r = line.replug(); !r) {
         std::fprintf(stderr, "scanner simulator: %s\n", r.error().message.c_str());
         return;
@@ -132,6 +139,9 @@ bool LmsSimulator::session(const Link& link) {
   bool scanning = false;
   const auto period = o_.line_rate_hz > 0 ? std::chrono::duration<double>(1.0 / o_.line_rate_hz)
                                           : std::chrono::duration<double>(0);
+  // The frame's pace from ST: the line rate, or slower when the link cannot
+  // carry a line in a period.
+  auto pace = period;
   auto due = Clock::now();
   // The instrument's timer counts from the scan's start (ST); each line's
   // reading, at its first point, is kept for resends.
@@ -141,11 +151,11 @@ bool LmsSimulator::session(const Link& link) {
   // 8N1: ten bits on the line per byte.
   const double bytes_per_s = !link.socket && o_.baud > 0 ? o_.baud / 10.0 : 0;
   auto next_free = Clock::now();
-  auto send_bytes = [&](const uint8_t* p, size_t n) {
-    return send_all(fd, link.socket, p, n, bytes_per_s, next_free);
+  auto send_bytes = [&](const uint8_t* p, size_t n, Clock::time_point ready) {
+    return send_all(fd, link.socket, p, n, bytes_per_s, next_free, ready);
   };
   auto send_text = [&](const std::string& s) {
-    return send_bytes(reinterpret_cast<const uint8_t*>(s.data()), s.size());
+    return send_bytes(reinterpret_cast<const uint8_t*>(s.data()), s.size(), Clock::now());
   };
   // A host at another baud rate than the instrument's is heard as noise.
   auto host_at_wrong_baud = [&] {
@@ -160,34 +170,48 @@ bool LmsSimulator::session(const Link& link) {
     int line, first, count;
   };
   std::deque<Resend> resends;  // sent before the next new line
+  // The record of points [f, f + n) of column `c`.
+  auto record = [&](int c, int f, int n, bool resent) {
+    lms::LineRecord rec;
+    rec.line = static_cast<uint32_t>(c);
+    rec.mask = mask;
+    rec.frame_angle_ugon4 = to_ugon4(-scan_.azimuth_rad(scan_.rows / 2, c));
+    rec.timer_10us =
+        line_ticks[size_t(c)] +
+        static_cast<uint32_t>(std::lround(sweep_s * 1e5 * f / std::max(scan_.rows, 1)));
+    rec.first_point = static_cast<uint16_t>(f);
+    rec.line_points = static_cast<uint16_t>(scan_.rows);
+    rec.resent = resent;
+    for (int row = f; row < f + n; ++row) {
+      rec.range_mm.push_back(scan_.valid(row, c)
+                                 ? static_cast<uint32_t>(std::lround(scan_.range_m(row, c) * 1000))
+                                 : 0);
+      if (mask & lms::kAmplitude)
+        rec.amplitude.push_back(
+            static_cast<uint16_t>(std::lround(scan_.reflectance(row, c) * 65535)));
+      if (mask & lms::kLineAngle)
+        rec.line_angle_ugon4.push_back(to_ugon4(scan_.elevation_rad(row, c)));
+      if (mask & lms::kQuality) rec.quality.push_back(scan_.valid(row, c) ? 200 : 0);
+    }
+    return rec;
+  };
+  // The bytes of line `c`, whole, as records of `block` points.
+  auto line_bytes = [&](int c) {
+    const int step = block > 0 ? block : scan_.rows;
+    size_t total = 0;
+    for (int f = 0; f < scan_.rows; f += step)
+      if (auto b = lms::encode_line(record(c, f, std::min(step, scan_.rows - f), false)))
+        total += b->size();
+    return total;
+  };
   // Points [first, first + count) of column `c`, as records of `block`
-  // points, each with the faults on the way out.
-  auto send_points = [&](int c, int first, int count, bool resent) {
+  // points, each with the faults on the way out, the instrument having them
+  // from `ready`.
+  auto send_points = [&](int c, int first, int count, bool resent, Clock::time_point ready) {
     const int step = block > 0 ? block : scan_.rows;
     for (int f = first; f < first + count; f += step) {
       const int n = std::min(step, first + count - f);
-      lms::LineRecord rec;
-      rec.line = static_cast<uint32_t>(c);
-      rec.mask = mask;
-      rec.frame_angle_ugon4 = to_ugon4(-scan_.azimuth_rad(scan_.rows / 2, c));
-      rec.timer_10us =
-          line_ticks[size_t(c)] +
-          static_cast<uint32_t>(std::lround(sweep_s * 1e5 * f / std::max(scan_.rows, 1)));
-      rec.first_point = static_cast<uint16_t>(f);
-      rec.line_points = static_cast<uint16_t>(scan_.rows);
-      rec.resent = resent;
-      for (int row = f; row < f + n; ++row) {
-        rec.range_mm.push_back(
-            scan_.valid(row, c) ? static_cast<uint32_t>(std::lround(scan_.range_m(row, c) * 1000))
-                                : 0);
-        if (mask & lms::kAmplitude)
-          rec.amplitude.push_back(
-              static_cast<uint16_t>(std::lround(scan_.reflectance(row, c) * 65535)));
-        if (mask & lms::kLineAngle)
-          rec.line_angle_ugon4.push_back(to_ugon4(scan_.elevation_rad(row, c)));
-        if (mask & lms::kQuality) rec.quality.push_back(scan_.valid(row, c) ? 200 : 0);
-      }
-      auto bytes = lms::encode_line(rec);
+      auto bytes = lms::encode_line(record(c, f, n, resent));
       if (!bytes) return false;
       ++records_;
       if (o_.faults.corrupt_every > 0 && records_ % o_.faults.corrupt_every == 0)
@@ -199,7 +223,7 @@ bool LmsSimulator::session(const Link& link) {
           out.push_back(static_cast<uint8_t>(g()));
         out.push_back(b);
       }
-      if (!send_bytes(out.data(), out.size())) return false;
+      if (!send_bytes(out.data(), out.size(), ready)) return false;
     }
     return true;
   };
@@ -270,6 +294,11 @@ bool LmsSimulator::session(const Link& link) {
             next = static_cast<int>(first);
             scanning = next < lines;
             due = scan_start = Clock::now();
+            pace = period;
+            if (bytes_per_s > 0 && period.count() > 0 && scanning)
+              pace = std::max(period, std::chrono::duration<double>(
+                                          1.02 * double(line_bytes(next)) / bytes_per_s));
+            if (scanning && pace.count() > 0) scan_head(due, next, lines - 1, pace.count());
           }
         } else if (name == "BK") {
           const int64_t b = arg(0, -1);
@@ -290,6 +319,7 @@ bool LmsSimulator::session(const Link& link) {
             resends.push_back({int(l), int(first), int(count)});
         } else if (name == "SP") {
           scanning = false;
+          hold_head(head_ugon4_at(Clock::now()));
         } else if (name == "SS") {
           rep.value = std::string(scanning ? "SCANNING"
                                   : moving ? "MOVING"
@@ -324,7 +354,7 @@ bool LmsSimulator::session(const Link& link) {
     if (!resends.empty()) {
       const Resend rs = resends.front();
       resends.pop_front();
-      if (!send_points(rs.line, rs.first, rs.count, true)) return true;
+      if (!send_points(rs.line, rs.first, rs.count, true, Clock::now())) return true;
       continue;
     }
     if (!scanning || Clock::now() < due) continue;
@@ -332,29 +362,25 @@ bool LmsSimulator::session(const Link& link) {
     // The next line of the frame.
     if (next == o_.faults.low_batt_at_line && !send_text(lms::encode_message({"ERROR:LOW_BATT"})))
       return true;
-    if (next == o_.faults.stall_at_line && o_.faults.stall_ms > 0)
+    if (next == o_.faults.stall_at_line && o_.faults.stall_ms > 0) {
+      // The instrument stops at this line, then scans on from it.
+      hold_head(line_ugon4(next));
       std::this_thread::sleep_for(std::chrono::milliseconds(o_.faults.stall_ms));
-    // The head turns steadily: through this line's angle at its time, on
-    // to the next line's one period later (paced, during the frame). A
-    // link too slow for the line rate holds the instrument back: the line
-    // is scanned when it can go, and the head waits at the next line's
-    // angle meanwhile.
-    const auto line_time = period.count() > 0 ? std::max(due, Clock::now()) : Clock::now();
-    const double here = to_ugon4(-scan_.azimuth_rad(scan_.rows / 2, next));
-    if (period.count() > 0 && next + 1 < lines) {
-      // The short way, where the angle wraps.
-      const double there =
-          here + std::remainder(to_ugon4(-scan_.azimuth_rad(scan_.rows / 2, next + 1)) - here, 4e6);
-      turn_head(line_time, here, line_time + std::chrono::duration_cast<Clock::duration>(period),
-                there);
-    } else
-      hold_head(here);
+      due = Clock::now();
+      if (pace.count() > 0) scan_head(due, next, lines - 1, pace.count());
+    }
+    // Paced, the line was scanned at its time (the head turning steadily
+    // through it) even when this process comes to send it late: the
+    // instrument keeps it until the link is free. Unpaced, it is scanned
+    // when it can go.
+    const auto line_time = pace.count() > 0 ? due : Clock::now();
+    if (pace.count() <= 0) hold_head(line_ugon4(next));
     line_ticks[size_t(next)] = static_cast<uint32_t>(
         std::llround(std::chrono::duration<double>(line_time - scan_start).count() * 1e5));
-    if (!send_points(next, 0, scan_.rows, false)) return true;
+    if (!send_points(next, 0, scan_.rows, false, line_time)) return true;
     ++lines_sent_;
     ++next;
-    due += std::chrono::duration_cast<Clock::duration>(period);
+    due += std::chrono::duration_cast<Clock::duration>(pace);
     if (next_drop_ < o_.faults.drop_after_lines.size() &&
         lines_sent_ >= o_.faults.drop_after_lines[next_drop_]) {
       ++next_drop_;
@@ -378,8 +404,32 @@ void LmsSimulator::hold_head(double at_ugon4) {
   turn_head(now, at_ugon4, now, at_ugon4);
 }
 
+void LmsSimulator::scan_head(Clock::time_point t0, int first, int last, double line_s) {
+  std::lock_guard lock(head_m_);
+  head_ = {};
+  head_.t0 = t0;
+  head_.frame = true;
+  head_.first = first;
+  head_.last = std::max(first, last);
+  head_.line_s = line_s;
+}
+
+double LmsSimulator::line_ugon4(int line) const {
+  return to_ugon4(-scan_.azimuth_rad(scan_.rows / 2, line));
+}
+
 double LmsSimulator::head_ugon4_at(Clock::time_point t) const {
   std::lock_guard lock(head_m_);
+  if (head_.frame) {
+    const double u = std::chrono::duration<double>(t - head_.t0).count() / head_.line_s;
+    if (u <= 0) return line_ugon4(head_.first);
+    const double k = std::floor(u);
+    if (head_.first + k >= head_.last) return line_ugon4(head_.last);
+    const int c = head_.first + int(k);
+    const double here = line_ugon4(c);
+    // The short way, where the angle wraps.
+    return here + std::remainder(line_ugon4(c + 1) - here, 4e6) * (u - k);
+  }
   if (t <= head_.t0) return head_.from;
   if (t >= head_.t1) return head_.to;
   const double u = std::chrono::duration<double>(t - head_.t0).count() /

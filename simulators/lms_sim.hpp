@@ -72,10 +72,14 @@ class LmsSimulator {
   void stop() { stop_ = true; }
   int lines_sent() const { return lines_sent_; }
   // Where the head points at `t`, clockwise degrees. It turns steadily
-  // during a paced frame (through each line's frame angle at the line's
-  // time, which its records' timer gives) and at head_deg_per_s for PA; it
+  // during a paced frame, through each line's frame angle at the line's
+  // time (which its records' timer gives), and at head_deg_per_s for PA; it
   // steps from line to line only when the lines go as fast as the link
-  // takes them.
+  // takes them. A paced frame runs on the instrument's clock: a line is
+  // scanned at its time and waits in the instrument until the link is free,
+  // so the head's motion never depends on how promptly this process runs.
+  // On a serial line the pace is no faster than the baud rate carries a
+  // line (the instrument slows its frame to its link).
   double head_deg_at(std::chrono::steady_clock::time_point t) const {
     return head_ugon4_at(t) * 360.0 / 400.0 / 1e4;
   }
@@ -91,15 +95,21 @@ class LmsSimulator {
   LmsSimOptions o_;
   std::atomic<bool> stop_{false};
   std::atomic<int> lines_sent_{0};
-  // The head's motion (kept across connections): from `from` at t0 to `to`
-  // at t1, steadily, in 10^-4 gon.
+  // The head's motion (kept across connections), in 10^-4 gon: from `from`
+  // at t0 to `to` at t1, steadily; or a paced frame's, through line `first`
+  // at t0 and each next line `line_s` later, held at line `last`.
   struct HeadMotion {
     std::chrono::steady_clock::time_point t0{}, t1{};
     double from = 0, to = 0;
+    bool frame = false;
+    int first = 0, last = 0;
+    double line_s = 0;
   };
   void turn_head(std::chrono::steady_clock::time_point t0, double from,
                  std::chrono::steady_clock::time_point t1, double to);
   void hold_head(double at_ugon4);
+  void scan_head(std::chrono::steady_clock::time_point t0, int first, int last, double line_s);
+  double line_ugon4(int line) const;  // the frame angle of a line
   double head_ugon4_at(std::chrono::steady_clock::time_point t) const;
   mutable std::mutex head_m_;
   HeadMotion head_;

@@ -244,17 +244,11 @@ TEST(LmsZ210Tcp, APacedFrameTurnsTheHeadSteadilyAndTimesItsLinesByTheInstruments
     if (!got.empty() && got.size() < 50) head.emplace_back(now, rig.simulator.head_deg_at(now));
   }
   ASSERT_EQ(got.size(), 60u);
-  // Real time, 20 ms a line, not the same count whatever the rate. A line
-  // sent late on a loaded machine is scanned late (ms, now and then): the
-  // median step and the whole frame's span say the rate.
-  std::vector<double> steps;
-  for (size_t k = 1; k < got.size(); ++k) {
-    EXPECT_GT(got[k].timer_s, got[k - 1].timer_s) << "line " << k;
-    steps.push_back(got[k].timer_s - got[k - 1].timer_s);
-  }
-  std::nth_element(steps.begin(), steps.begin() + steps.size() / 2, steps.end());
-  EXPECT_NEAR(steps[steps.size() / 2], 0.020, 0.0005);
-  EXPECT_NEAR(got.back().timer_s - got.front().timer_s, 59.0 / 50, 0.05);
+  // Real time, 20 ms a line, not the same count whatever the rate; on the
+  // instrument's clock, so a line the simulator sends late on a loaded
+  // machine still carries its time (to the timer's 10 us).
+  for (size_t k = 1; k < got.size(); ++k)
+    EXPECT_NEAR(got[k].timer_s - got[k - 1].timer_s, 0.020, 2e-5) << "line " << k;
   // Steadily: never back, and not in steps of a line (a head that jumped
   // from line to line would show one angle per 20 ms, about ten samples).
   ASSERT_GT(head.size(), 100u);

@@ -182,6 +182,25 @@ TEST(LmsZ210Pty, LineRateFollowsTheBaudRate) {
   EXPECT_LT(run.seconds, 1.5 * bytes / 960 + 1.0);
 }
 
+TEST(LmsZ210Pty, APacedFrameTooFastForTheLinkRunsAtTheLinksPaceOnTheInstrumentsClock) {
+  // 100 lines/s asked for, 228-byte records at 9600 baud: 0.2375 s a line
+  // on the wire, so the instrument scans a line every 0.2375 s (+2 %), each
+  // at its time whatever this process does (a pace set by the sends would
+  // show the wire's 0.2375 s and the simulator's delays).
+  const Scan scan = test_scan(20, 8);
+  sim::LmsSimOptions so;
+  so.baud = 9600;
+  so.line_rate_hz = 100;
+  const PtyRun run = run_scan(scan, so, 9600);
+  ASSERT_EQ(static_cast<int>(run.lines.size()), scan.cols);
+  const double wire_s = (lms::kHeaderBytes + 20 * 10 + lms::kCrcBytes) / 960.0;
+  for (size_t k = 1; k < run.lines.size(); ++k)
+    EXPECT_NEAR(run.lines[k].timer_s - run.lines[k - 1].timer_s, 1.02 * wire_s, 2e-5)
+        << "line " << k;
+  // The driver knows what the wire took: the daemon's shot angles need it.
+  for (const ScanLine& l : run.lines) EXPECT_NEAR(l.transfer_s, wire_s, 1e-9);
+}
+
 TEST(LmsZ210Pty, WrongBaudRateIsAClearErrorNotAHang) {
   const Scan scan = test_scan(20, 16);
   sim::LmsSimOptions so;
