@@ -12,7 +12,8 @@
 // Usage: rig_bench [--line-rate HZ] [--photos K] [--seed N] [--json FILE] [--dir DIR]
 //                  [--trigger-delay-us US]
 // --trigger-delay-us: camera_device.trigger_delay_us in the daemon's
-// configuration (0; the simulated camera's is 2000 +- 500).
+// configuration (2000, the simulated camera's data sheet: its delay is
+// 2000 +- 500; 0 shows what an unconfigured delay costs).
 // --dir: run in DIR and keep it (the configuration, the session, which is a
 // station dataset for `scanrig process`, and every photo's registration);
 // by default a temporary directory, removed at the end.
@@ -52,7 +53,7 @@ int main(int argc, char** argv) {
   uint32_t seed = 1;
   std::string json_path = "bench-rig.json";
   std::string keep_dir;
-  double trigger_delay_us = 0;
+  double trigger_delay_us = 2000;
   // Each option takes a value; anything else (--help among them) prints the
   // usage instead of starting a two-minute run.
   for (int i = 1; i < argc; i += 2) {

@@ -694,10 +694,12 @@ class DaemonImpl final : public Daemon {
       }
       fired = Clock::now();
       if (trigger_) {
-        if (auto p = pulse(*trigger_, std::chrono::microseconds(cfg_.gpio.trigger_pulse_us)); !p) {
-          frame = std::unexpected(p.error());
+        auto edge = pulse(*trigger_, std::chrono::microseconds(cfg_.gpio.trigger_pulse_us));
+        if (!edge) {
+          frame = std::unexpected(edge.error());
           continue;
         }
+        fired = *edge;
         frame = camera_->next_frame(timeout);
       } else {
         frame = camera_->capture(timeout);

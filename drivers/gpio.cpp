@@ -7,13 +7,17 @@
 
 namespace scanrig {
 
-Result<void> pulse(OutputLine& line, std::chrono::microseconds width) {
+Result<std::chrono::steady_clock::time_point> pulse(OutputLine& line,
+                                                    std::chrono::microseconds width) {
+  using Clock = std::chrono::steady_clock;
   if (width.count() <= 0)
     return fail(ErrorCode::kInvalidInput, line.describe() + ": pulse width must be positive");
-  const auto start = std::chrono::steady_clock::now();
-  if (auto r = line.set(true); !r) return r;
-  std::this_thread::sleep_until(start + width);
-  return line.set(false);
+  const auto before = Clock::now();
+  if (auto r = line.set(true); !r) return std::unexpected(r.error());
+  const auto edge = before + (Clock::now() - before) / 2;
+  std::this_thread::sleep_until(edge + width);
+  if (auto r = line.set(false); !r) return std::unexpected(r.error());
+  return edge;
 }
 
 Result<LedPattern> parse_led_pattern(const std::string& text) {

@@ -58,8 +58,12 @@ class Gpio {
 Result<std::unique_ptr<Gpio>> open_gpiod_chip(const std::string& chip);
 
 // Drives `line` active for `width`, then inactive: the camera trigger.
-// Returns when the pulse is over.
-Result<void> pulse(OutputLine& line, std::chrono::microseconds width);
+// Returns when the pulse is over, with the time of its leading edge: the
+// middle of the call that drove the line active (an ioctl of microseconds on
+// a chip; a round trip to a simulated chip can take milliseconds on a loaded
+// machine, and the edge then falls anywhere inside it).
+Result<std::chrono::steady_clock::time_point> pulse(OutputLine& line,
+                                                    std::chrono::microseconds width);
 
 // An LED pattern: durations alternating on, off, on, ... repeated; one
 // duration of 0 means steady on, an empty pattern off.

@@ -32,6 +32,7 @@ address = "127.0.0.1:$port"
 [camera_device]
 device = "sim:$rig/devices.sock"
 trigger = "gpio"
+trigger_delay_us = 2000  # the simulated camera's data sheet
 [gpio]
 chip = "sim:$rig/devices.sock"
 trigger_line = "CAM_TRIGGER"

@@ -129,7 +129,8 @@ class Rig : public ::testing::Test {
     f << "[mount]\noffset_m = [0.04, 0.0, 0.26]\n"
       << "[link]\ntransport = \"tcp\"\naddress = \"127.0.0.1:" << port_ << "\"\n"
       << "[camera_device]\ndevice = \"sim:" << dir_ << "/devices.sock\"\ntrigger = \"gpio\"\n"
-      << "timeout_ms = 10000\n"  // the simulator renders each frame: slow under ASan
+      << "trigger_delay_us = 2000\n"  // the simulated camera's data sheet
+      << "timeout_ms = 10000\n"       // the simulator renders each frame: slow under ASan
       << "[gpio]\nchip = \"sim:" << dir_ << "/devices.sock\"\ntrigger_line = \"CAM_TRIGGER\"\n"
       << "led_line = \"STATUS_LED\"\n"
       << "[storage]\npath = \"" << dir_ << "/sessions\"\n"
@@ -328,7 +329,10 @@ TEST_F(Rig, OverASerialLinkEveryLineArrivesInOrderAndTheScanEnds) {
   // baud) while the head turns 21.6 deg/s: the angle of each shot comes
   // from the instrument's times, not from when its lines arrived (that put
   // it 0.40 deg behind). The bound leaves 4 ms for the trigger's way to the
-  // simulated camera on a loaded machine.
+  // simulated camera on a loaded machine. Each shot is the scan's own, not
+  // a retake after it (whose angle is the planned one by construction).
+  EXPECT_EQ(slurp(dir_ + "/daemon.log").find("retaking"), std::string::npos)
+      << slurp(dir_ + "/daemon.log");
   const auto pans = truth_pans();
   for (const json& p : s["photos"]) {
     char name[16];
@@ -411,7 +415,7 @@ TEST_F(Rig, BadConfigurationsAreRefusedNamingFileLineAndKey) {
     fs::remove(dir_ + "/bad.log");
   };
   refused("[storage]\n", "[storage]\nfsync = \"sometimes\"\n",
-          "scanrig.toml:23: key 'storage.fsync'");
+          "scanrig.toml:24: key 'storage.fsync'");
   refused("[storage]\n", "[processing]\nblend = 3\n[storage]\n", "processing.blend");
   refused("[storage]\n", "[processing]\nblend = \"fancy\"\n[storage]\n", "fancy");
   refused("[storage]\n", "[processor]\n[storage]\n", "processor");

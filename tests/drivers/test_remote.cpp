@@ -102,7 +102,9 @@ TEST(RemoteDevice, GpioLinesPulseAndWaitAcrossTheSocket) {
   auto again = (*gpio)->output({"CAM_TRIGGER", "test", false});
   ASSERT_FALSE(again);
   EXPECT_NE(again.error().message.find("CAM_TRIGGER"), std::string::npos) << again.error().message;
-  ASSERT_TRUE(pulse(**trig, 2000us));
+  const auto called = std::chrono::steady_clock::now();
+  const auto leading = pulse(**trig, 2000us);
+  ASSERT_TRUE(leading) << leading.error().message;
   const auto h = chip.history("CAM_TRIGGER");
   ASSERT_GE(h.size(), 2u);
   EXPECT_TRUE(h[h.size() - 2].level);
@@ -110,6 +112,12 @@ TEST(RemoteDevice, GpioLinesPulseAndWaitAcrossTheSocket) {
   // (The width is the pulse helper's, tested on the chip itself: across a
   // socket each edge's time is when its message was served.)
   EXPECT_GE(h.back().when, h[h.size() - 2].when);
+  // The time it reports for the leading edge is the middle of the round trip
+  // the chip served it in, not the moment before the call: the edge was
+  // served in [called, 2 leading - called].
+  const auto served = h[h.size() - 2].when;
+  EXPECT_GE(served, called);
+  EXPECT_LE(served, *leading + (*leading - called));
 
   auto button = (*gpio)->input({"BUTTON", "test", false}, Edge::kRising);
   ASSERT_TRUE(button) << button.error().message;
