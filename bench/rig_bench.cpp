@@ -162,13 +162,16 @@ int main(int argc, char** argv) {
         true_pan[j["sequence"].get<uint32_t>()] = j["pan_deg"].get<double>();
     }
   }
-  // How far the angle the daemon recorded for a shot is from where the
-  // head was at the exposure (nan: not taken, or no frame in the truth).
-  auto shot_error_deg = [&](int index) {
+  // A photo's metadata in the session (discarded if it is not there).
+  auto photo_meta = [&](int index) {
     char name[16];
     std::snprintf(name, sizeof name, "%02d.json", index);
     std::ifstream f(fs::path(s.value("session_dir", "")) / "photos" / name);
-    const json meta = json::parse(f, nullptr, false);
+    return json::parse(f, nullptr, false);
+  };
+  // How far the angle the daemon recorded for a shot is from where the
+  // head was at the exposure (nan: not taken, or no frame in the truth).
+  auto shot_error_deg = [&](const json& meta) {
     if (!meta.is_object() || !meta.contains("sequence") || !meta.contains("pan_deg"))
       return double(NAN);
     const auto it = true_pan.find(meta["sequence"].get<uint32_t>());
@@ -177,23 +180,32 @@ int main(int argc, char** argv) {
     return std::remainder(meta["pan_deg"].get<double>() - it->second, 360.0);
   };
 
-  std::vector<double> latency, reg, preview, shot_err;
+  // How far from its planned angle a shot was taken (nan: not taken).
+  auto from_plan_deg = [](const json& meta) {
+    if (!meta.is_object() || !meta.contains("planned_pan_deg") || !meta.contains("pan_deg"))
+      return double(NAN);
+    return meta["pan_deg"].get<double>() - meta["planned_pan_deg"].get<double>();
+  };
+
+  std::vector<double> latency, reg, preview, shot_err, off_plan;
   int registered = 0;
   std::printf(
-      "photo  pan deg  shot err deg  state       mean edge px  inliers  register s  preview s  "
-      "preview latency s\n");
+      "photo  pan deg  from plan deg  shot err deg  state       mean edge px  inliers  register s  "
+      "preview s  preview latency s\n");
   for (const json& p : s["photos"]) {
-    const double err = shot_error_deg(p.value("index", 0));
+    const json meta = photo_meta(p.value("index", 0));
+    const double err = shot_error_deg(meta), off = from_plan_deg(meta);
     if (std::isfinite(err)) shot_err.push_back(std::abs(err));
+    if (std::isfinite(off)) off_plan.push_back(std::abs(off));
     const bool r = p.value("state", "") == "registered";
     registered += r;
     if (p.contains("register_s")) reg.push_back(p["register_s"]);
     if (p.contains("preview_latency_s")) latency.push_back(p["preview_latency_s"]);
     if (p.contains("preview_s")) preview.push_back(p["preview_s"]);
-    std::printf("%5d  %7.2f  %12.4f  %-10s  %12.2f  %7d  %10.2f  %9.2f  %17s\n",
-                p.value("index", 0), p.value("pan_deg", 0.0), err, p.value("state", "?").c_str(),
-                p.value("mean_edge_px", -1.0), p.value("inliers", 0), p.value("register_s", 0.0),
-                p.value("preview_s", 0.0),
+    std::printf("%5d  %7.2f  %13.4f  %12.4f  %-10s  %12.2f  %7d  %10.2f  %9.2f  %17s\n",
+                p.value("index", 0), p.value("pan_deg", 0.0), off, err,
+                p.value("state", "?").c_str(), p.value("mean_edge_px", -1.0), p.value("inliers", 0),
+                p.value("register_s", 0.0), p.value("preview_s", 0.0),
                 p.contains("preview_latency_s")
                     ? std::to_string(p["preview_latency_s"].get<double>()).substr(0, 5).c_str()
                     : "-");
@@ -211,7 +223,11 @@ int main(int argc, char** argv) {
               pct(shot_err, 0.5),
               shot_err.empty() ? -1 : *std::max_element(shot_err.begin(), shot_err.end()),
               shot_err.size());
+  std::printf(
+      "shot from its planned angle deg (|.|) median %.4f, max %.4f over %zu\n", pct(off_plan, 0.5),
+      off_plan.empty() ? -1 : *std::max_element(off_plan.begin(), off_plan.end()), off_plan.size());
   std::ofstream(json_path) << json{{"line_rate_hz", rate},
+                                   {"from_plan_deg", off_plan},
                                    {"shot_error_deg_median", pct(shot_err, 0.5)},
                                    {"shot_error_deg", shot_err},
                                    {"lines", last_lines},

@@ -463,6 +463,7 @@ class DaemonImpl final : public Daemon {
       head_ = HeadTrack();
     }
     lines_this_run_ = 0;
+    last_sweep_ = -INFINITY;
     scan_started_ = Clock::now();
     if (!camera_ok_) open_camera();
     if (!open_gpio() && cfg_.camera_device.trigger == "gpio") {
@@ -499,7 +500,7 @@ class DaemonImpl final : public Daemon {
 
   // ---- acquisition -----------------------------------------------------------
   void step_scanning() {
-    auto got = scanner_->next_line(100ms);
+    auto got = scanner_->next_line(line_wait());
     if (!got) {
       const std::string id = session_ ? session_->info().id : "";
       drop_session();
@@ -528,25 +529,70 @@ class DaemonImpl final : public Daemon {
           std::lock_guard lock(angles_m_);
           head_.add(line, sweep);
         }
-        fire_shots(sweep);
+        last_sweep_ = sweep;
       }
     }
+    fire_shots();
     if (scanner_->finished()) {
       spdlog::info("session {}: the frame is complete", session_->info().id);
       set_state(State::kFinishing);
     }
   }
 
-  void fire_shots(double angle) {
-    // The head passes a planned angle: fire now, or, if it passed it long
-    // ago (a resumed scan, a gap in the lines), leave it for a retake.
+  // A triggered camera exposes this long after its edge: a shot is fired
+  // that much before the head reaches its angle.
+  Clock::duration trigger_lead() const {
+    if (cfg_.camera_device.trigger != "gpio") return Clock::duration::zero();
+    return std::chrono::duration_cast<Clock::duration>(
+        std::chrono::duration<double>(cfg_.camera_device.trigger_delay_us * 1e-6));
+  }
+
+  // When the next shot is due by the lines' pace (the instrument's clock on
+  // the host's, head_track.hpp), less the trigger's lead. Nothing without
+  // lines this run, a head that stands still or every shot fired.
+  std::optional<Clock::time_point> next_shot_due() {
+    if (lines_this_run_ == 0) return std::nullopt;
+    std::optional<Clock::time_point> due;
+    std::lock_guard lock(angles_m_);
+    for (const Shot& s : shots_) {
+      if (s.fired) continue;
+      if (const auto t = head_.when_at(s.planned_deg); t && (!due || *t < *due)) due = t;
+    }
+    if (due) *due -= trigger_lead();
+    return due;
+  }
+
+  // How long to wait for a line: 100 ms, or until the next shot is due.
+  std::chrono::milliseconds line_wait() {
+    const auto due = next_shot_due();
+    if (!due) return 100ms;
+    const auto left = std::chrono::ceil<std::chrono::milliseconds>(*due - Clock::now());
+    return std::clamp(left, std::chrono::milliseconds(1), std::chrono::milliseconds(100));
+  }
+
+  void fire_shots() {
+    // The head reaches a planned angle: fire now, by the lines' pace, not
+    // when a line past it arrives (a serial line carries each line for
+    // milliseconds, and lines can wait in the instrument). If the lines
+    // show the head passed it long ago (a resumed scan, a gap in the
+    // lines), leave it for a retake.
+    if (lines_this_run_ == 0) return;
     const double step = cfg_.scanner.azimuth_span_deg / cfg_.scanner.columns;
     const double late = std::max(1.0, 3 * step);
+    const auto now = Clock::now();
     for (size_t i = 0; i < shots_.size(); ++i) {
       Shot& s = shots_[i];
-      if (s.fired || angle < s.planned_deg) continue;
+      if (s.fired) continue;
+      if (last_sweep_ < s.planned_deg) {
+        std::optional<Clock::time_point> due;
+        {
+          std::lock_guard lock(angles_m_);
+          due = head_.when_at(s.planned_deg);
+        }
+        if (!due || *due - trigger_lead() > now) continue;
+      }
       s.fired = true;
-      if (angle > s.planned_deg + late) {
+      if (last_sweep_ > s.planned_deg + late) {
         s.missed = true;
         s.why = "the head was past it when the scan resumed";
         processor_->photo_missed(int(i), s.why);
@@ -921,6 +967,7 @@ class DaemonImpl final : public Daemon {
   std::vector<Shot> shots_;
   bool finished_session_ = false, final_queued_ = false;
   uint64_t lines_this_run_ = 0, last_lines_ = 0;
+  double last_sweep_ = -INFINITY;  // the last line's head angle, in the sweep
   Clock::time_point scan_started_{};
 
   std::mutex session_m_;  // session_: the acquisition and camera threads

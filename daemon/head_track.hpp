@@ -9,7 +9,9 @@
 // not move the estimate, and a shot between two lines is placed by the
 // instrument's own times, not by when the lines happened to arrive.
 // An instrument whose timer does not advance from line to line is timed
-// by the lines' arrivals instead.
+// by the lines' arrivals instead. The same mapping says when the head will
+// reach an angle (when_at): the daemon fires each shot then, before any
+// line past it has come.
 #pragma once
 
 #include <chrono>
@@ -65,16 +67,37 @@ class HeadTrack {
     const auto& [t1, a1] = lines_[k];
     const double span = t1 - t0;
     if (span <= 0) return a1;
-    const double u = std::min(at - t0, span + 0.5) / span;
+    const double u = std::min(at - t0, span + kAhead_s) / span;
     return a0 + (a1 - a0) * std::max(0.0, u);
+  }
+
+  // When the head reaches `angle_deg`, on the host's clock: on from the
+  // last two lines at their rate (a time past for an angle behind them),
+  // as far as angle_at goes on, half a second. Nothing with fewer than two
+  // lines, a head that stands still or an angle further on.
+  std::optional<Clock::time_point> when_at(double angle_deg) const {
+    if (lines_.size() < 2) return std::nullopt;
+    const auto& [t0, a0] = lines_[lines_.size() - 2];
+    const auto& [t1, a1] = lines_.back();
+    if (t1 <= t0 || a1 == a0) return std::nullopt;
+    const double t = t1 + (angle_deg - a1) * (t1 - t0) / (a1 - a0);
+    if (t > t1 + kAhead_s) return std::nullopt;
+    return host_time(t);
   }
 
   bool timed_by_instrument() const { return by_timer_; }
 
  private:
-  static constexpr size_t kKept = 256;  // lines: seconds of a frame at any line rate
+  static constexpr size_t kKept = 256;     // lines: seconds of a frame at any line rate
+  static constexpr double kAhead_s = 0.5;  // how far past the last line it goes on
   static double seconds(Clock::time_point t) {
     return std::chrono::duration<double>(t.time_since_epoch()).count();
+  }
+  // A time of the lines' clock on the host's.
+  Clock::time_point host_time(double track_s) const {
+    const double host = by_timer_ ? track_s + offset_s_.value_or(0) : track_s;
+    return Clock::time_point(
+        std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(host)));
   }
   std::deque<std::pair<double, double>> lines_;  // time (the instrument's or the host's), angle
   std::optional<double> offset_s_;               // the host's seconds less the instrument's

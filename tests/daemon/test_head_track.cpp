@@ -57,6 +57,25 @@ TEST(HeadTrack, ASlowLinksTransferTimeIsTakenOff) {
   EXPECT_NEAR(h.angle_at(at(shot)), true_angle(shot), 1e-6);
 }
 
+TEST(HeadTrack, SaysWhenTheHeadWillReachAnAngleBeforeAnyLinePastItHasCome) {
+  // A serial line: each line arrives 30 ms after its first point. The head
+  // reaches 10 + 4 * 1.01 deg at host 6.01 s, while the last line so far
+  // (timer 0.95 s) is still 20 ms from arriving at 5.98 s.
+  HeadTrack h;
+  EXPECT_FALSE(h.when_at(12));
+  for (int k = 0; k < 20; ++k) {
+    const double timer = 0.05 * k;
+    h.add(line(timer, kHostStart + timer + 0.030, 0.030), true_angle(kHostStart + timer));
+  }
+  const auto due = h.when_at(true_angle(kHostStart + 1.01));
+  ASSERT_TRUE(due);
+  EXPECT_NEAR(std::chrono::duration<double>(*due - at(kHostStart + 1.01)).count(), 0, 1e-6);
+  // Behind the lines: a time past. Beyond half a second on: not known.
+  ASSERT_TRUE(h.when_at(true_angle(kHostStart + 0.5)));
+  EXPECT_LT(*h.when_at(true_angle(kHostStart + 0.5)), at(kHostStart + 0.96));
+  EXPECT_FALSE(h.when_at(true_angle(kHostStart + 1.6)));
+}
+
 TEST(HeadTrack, ATimerThatStandsStillIsReplacedByTheArrivals) {
   HeadTrack h;
   for (int k = 0; k < 10; ++k)

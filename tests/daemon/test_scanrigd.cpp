@@ -341,9 +341,16 @@ TEST_F(Rig, OverASerialLinkEveryLineArrivesInOrderAndTheScanEnds) {
     ASSERT_TRUE(pans.count(meta["sequence"].get<uint32_t>())) << meta.dump();
     const double err = std::remainder(
         meta["pan_deg"].get<double>() - pans.at(meta["sequence"].get<uint32_t>()), 360.0);
-    std::printf("photo %d: recorded %.4f deg from the head's angle at the exposure\n",
-                p["index"].get<int>(), err);
+    const double off = meta["pan_deg"].get<double>() - meta["planned_pan_deg"].get<double>();
+    std::printf(
+        "photo %d: recorded %.4f deg from the head's angle at the exposure, taken %.4f deg from "
+        "its planned angle\n",
+        p["index"].get<int>(), err, off);
     EXPECT_LT(std::abs(err), 0.1) << "photo " << p["index"];
+    // Fired when the head reaches the planned angle by the lines' pace, not
+    // when a line past it has come (at least the line's 15 ms on the wire
+    // later, 0.32 deg).
+    EXPECT_LT(std::abs(off), 0.2) << "photo " << p["index"];
   }
 }
 
