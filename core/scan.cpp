@@ -78,8 +78,8 @@ Scan Scan::upsampled(int factor) const {
         hi = std::max(hi, range_m(rr[k], cc[k]));
       }
       surface = surface && hi - lo < 0.05f * hi;
+      const int nr = a.w < 0.5f ? a.i0 : a.i1, nc = b.w < 0.5f ? b.i0 : b.i1;  // the nearest
       if (!surface) {
-        const int nr = a.w < 0.5f ? a.i0 : a.i1, nc = b.w < 0.5f ? b.i0 : b.i1;
         s.xyz_m(r, c) = xyz_m(nr, nc);
         s.range_m(r, c) = range_m(nr, nc);
         s.reflectance(r, c) = reflectance(nr, nc);
@@ -106,7 +106,7 @@ Scan Scan::upsampled(int factor) const {
       s.valid(r, c) = 1;
       s.azimuth_rad(r, c) = float(std::remainder(double(az0 + daz), 2 * std::numbers::pi));
       s.elevation_rad(r, c) = el;
-      if (rgb) (*s.rgb)(r, c) = (*rgb)(a.w < 0.5f ? a.i0 : a.i1, b.w < 0.5f ? b.i0 : b.i1);
+      if (rgb) (*s.rgb)(r, c) = (*rgb)(nr, nc);
     }
   }
   return s;

@@ -547,18 +547,25 @@ class DaemonImpl final : public Daemon {
         std::chrono::duration<double>(cfg_.camera_device.trigger_delay_us * 1e-6));
   }
 
-  // When the next shot is due by the lines' pace (the instrument's clock on
-  // the host's, head_track.hpp), less the trigger's lead. Nothing without
-  // lines this run, a head that stands still or every shot fired.
-  std::optional<Clock::time_point> next_shot_due() {
+  // When a shot is due by the lines' pace (the instrument's clock on the
+  // host's, head_track.hpp), less the trigger's lead. Nothing without lines
+  // this run, with a head that stands still or an angle too far on.
+  std::optional<Clock::time_point> shot_due(const Shot& s) {
     if (lines_this_run_ == 0) return std::nullopt;
-    std::optional<Clock::time_point> due;
-    std::lock_guard lock(angles_m_);
-    for (const Shot& s : shots_) {
-      if (s.fired) continue;
-      if (const auto t = head_.when_at(s.planned_deg); t && (!due || *t < *due)) due = t;
+    std::optional<Clock::time_point> t;
+    {
+      std::lock_guard lock(angles_m_);
+      t = head_.when_at(s.planned_deg);
     }
-    if (due) *due -= trigger_lead();
+    if (t) *t -= trigger_lead();
+    return t;
+  }
+
+  // The earliest shot_due of the shots not yet fired.
+  std::optional<Clock::time_point> next_shot_due() {
+    std::optional<Clock::time_point> due;
+    for (const Shot& s : shots_)
+      if (const auto t = s.fired ? std::nullopt : shot_due(s); t && (!due || *t < *due)) due = t;
     return due;
   }
 
@@ -584,12 +591,8 @@ class DaemonImpl final : public Daemon {
       Shot& s = shots_[i];
       if (s.fired) continue;
       if (last_sweep_ < s.planned_deg) {
-        std::optional<Clock::time_point> due;
-        {
-          std::lock_guard lock(angles_m_);
-          due = head_.when_at(s.planned_deg);
-        }
-        if (!due || *due - trigger_lead() > now) continue;
+        const auto due = shot_due(s);
+        if (!due || *due > now) continue;
       }
       s.fired = true;
       if (last_sweep_ > s.planned_deg + late) {

@@ -175,7 +175,7 @@ bool LmsSimulator::session(const Link& link) {
     lms::LineRecord rec;
     rec.line = static_cast<uint32_t>(c);
     rec.mask = mask;
-    rec.frame_angle_ugon4 = to_ugon4(-scan_.azimuth_rad(scan_.rows / 2, c));
+    rec.frame_angle_ugon4 = line_ugon4(c);
     rec.timer_10us =
         line_ticks[size_t(c)] +
         static_cast<uint32_t>(std::lround(sweep_s * 1e5 * f / std::max(scan_.rows, 1)));
@@ -414,7 +414,7 @@ void LmsSimulator::scan_head(Clock::time_point t0, int first, int last, double l
   head_.line_s = line_s;
 }
 
-double LmsSimulator::line_ugon4(int line) const {
+int32_t LmsSimulator::line_ugon4(int line) const {
   return to_ugon4(-scan_.azimuth_rad(scan_.rows / 2, line));
 }
 

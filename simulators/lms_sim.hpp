@@ -109,7 +109,7 @@ class LmsSimulator {
                  std::chrono::steady_clock::time_point t1, double to);
   void hold_head(double at_ugon4);
   void scan_head(std::chrono::steady_clock::time_point t0, int first, int last, double line_s);
-  double line_ugon4(int line) const;  // the frame angle of a line
+  int32_t line_ugon4(int line) const;  // the frame angle of a line
   double head_ugon4_at(std::chrono::steady_clock::time_point t) const;
   mutable std::mutex head_m_;
   HeadMotion head_;
