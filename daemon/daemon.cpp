@@ -52,6 +52,8 @@ const char* state_name(State s) {
 
 // A shot this far from its planned angle is taken again after the scan.
 constexpr double kLateShotDeg = 2.0;
+// How long a shot's angle waits for a line scanned after its exposure.
+constexpr auto kExposureLineWait = std::chrono::seconds(5);
 
 json error_reply(const std::string& message) { return {{"ok", false}, {"error", message}}; }
 
@@ -181,6 +183,7 @@ class DaemonImpl final : public Daemon {
     }
     quit_ = true;
     camera_cv_.notify_all();
+    lines_coming(false);
     camera.join();
     control.join();
     drop_session();
@@ -529,6 +532,7 @@ class DaemonImpl final : public Daemon {
           std::lock_guard lock(angles_m_);
           head_.add(line, sweep);
         }
+        angles_cv_.notify_all();
         last_sweep_ = sweep;
       }
     }
@@ -776,7 +780,7 @@ class DaemonImpl final : public Daemon {
             ? fired + std::chrono::duration_cast<Clock::duration>(
                           std::chrono::duration<double>(cfg_.camera_device.trigger_delay_us * 1e-6))
             : frame->exposed;
-    p.pan_deg = job.retake ? job.planned_deg : angle_at(exposure_start);
+    p.pan_deg = job.retake ? job.planned_deg : angle_at_exposure(exposure_start, job.index);
     if (!std::isfinite(p.pan_deg)) p.pan_deg = job.planned_deg;
     p.time_s = std::chrono::duration<double>(fired - scan_started_).count();
     p.sequence = frame->sequence;
@@ -819,14 +823,38 @@ class DaemonImpl final : public Daemon {
     return out;
   }
 
-  double angle_at(Clock::time_point t) {
-    std::lock_guard lock(angles_m_);
+  // The head's angle at an exposure, from the lines on both sides of it: a
+  // shot is fired by the lines' pace before any line past it has come, and
+  // only such a line says whether the head went on or stopped meanwhile (an
+  // instrument that stalls right at the shot). Waits for it while lines
+  // come, at most kExposureLineWait; then the lines before it say (the
+  // head on for at most a line past the last; HeadTrack::angle_at).
+  double angle_at_exposure(Clock::time_point t, int index) {
+    std::unique_lock lock(angles_m_);
+    angles_cv_.wait_for(lock, kExposureLineWait,
+                        [&] { return quit_ || !lines_coming_ || head_.reached(t); });
+    if (!head_.reached(t))
+      spdlog::warn(
+          "photo {:02d}: no line scanned after its exposure came; its angle is the "
+          "lines' before it",
+          index);
     return head_.angle_at(t);
+  }
+
+  // Whether lines are coming (the acquisition is scanning): the camera
+  // thread waits for a line past a shot only then.
+  void lines_coming(bool coming) {
+    {
+      std::lock_guard lock(angles_m_);
+      lines_coming_ = coming;
+    }
+    angles_cv_.notify_all();
   }
 
   // ---- state -----------------------------------------------------------------
   void set_state(State s) {
     state_ = s;
+    lines_coming(s == State::kScanning);
     show_led(s);
     notifier_.status(status_line());
     publish();
@@ -976,7 +1004,9 @@ class DaemonImpl final : public Daemon {
   std::mutex session_m_;  // session_: the acquisition and camera threads
   std::optional<Session> session_;
 
-  std::mutex angles_m_;
+  std::mutex angles_m_;                // head_, lines_coming_: the acquisition and camera threads
+  std::condition_variable angles_cv_;  // a line added, or lines_coming_ changed
+  bool lines_coming_ = false;
   HeadTrack head_;  // the recent lines' head angles and times
 
   std::mutex camera_m_;

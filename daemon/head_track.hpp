@@ -11,14 +11,18 @@
 // An instrument whose timer does not advance from line to line is timed
 // by the lines' arrivals instead. The same mapping says when the head will
 // reach an angle (when_at): the daemon fires each shot then, before any
-// line past it has come.
+// line past it has come, and records the shot's angle once one has
+// (reached): only the lines on both sides of a moment say where the head
+// was, also when the instrument stopped in between.
 #pragma once
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <deque>
 #include <optional>
 #include <utility>
+#include <vector>
 
 #include "drivers/scanner.hpp"
 
@@ -54,9 +58,17 @@ class HeadTrack {
     if (lines_.size() > kKept) lines_.pop_front();
   }
 
-  // The head's angle at `t`: between the two lines around it, or on from
-  // the last two at their rate for at most half a second. NAN without
-  // lines.
+  // The head's angle at `t`: between the two lines around it, before the
+  // first line that line's angle. Timed by the instrument, the head turns
+  // at its steady rate (the recent lines' median): two lines further apart
+  // in time than their angles take at it mean the instrument stopped
+  // between them (a stall), and the head is taken to have turned on at its
+  // rate to the later line's angle and stood there until that line began.
+  // Past the last line it goes on for one line's time at the rate and no
+  // further: a shot there waits for the next line (reached). Timed by the
+  // arrivals (bursts, no steady spacing), it goes between the lines
+  // evenly, and past the last at the last two's rate for half a second.
+  // NAN without lines.
   double angle_at(Clock::time_point t) const {
     if (lines_.empty()) return NAN;
     if (lines_.size() == 1) return lines_.back().second;
@@ -67,8 +79,24 @@ class HeadTrack {
     const auto& [t1, a1] = lines_[k];
     const double span = t1 - t0;
     if (span <= 0) return a1;
-    const double u = std::min(at - t0, span + kAhead_s) / span;
-    return a0 + (a1 - a0) * std::max(0.0, u);
+    if (!by_timer_) {
+      const double u = std::min(at - t0, span + kAhead_s) / span;
+      return a0 + (a1 - a0) * std::max(0.0, u);
+    }
+    const auto [rate, line_s] = steady_rate();
+    if (at > t1) return a1 + rate * std::min(at - t1, line_s);
+    const double turn = std::abs(a1 - a0);
+    if (rate == 0 || span <= kStallFactor * turn / std::abs(rate))
+      return a0 + (a1 - a0) * std::max(0.0, (at - t0) / span);  // the head's steady turn
+    return a0 + std::copysign(std::min(turn, std::abs(rate) * std::max(0.0, at - t0)), a1 - a0);
+  }
+
+  // Whether a line scanned after `t` has come: angle_at(t) then lies
+  // between two lines and no later line changes it.
+  bool reached(Clock::time_point t) const {
+    if (lines_.empty()) return false;
+    const double at = by_timer_ ? seconds(t) - offset_s_.value_or(0) : seconds(t);
+    return lines_.back().first >= at;
   }
 
   // When the head reaches `angle_deg`, on the host's clock: on from the
@@ -89,7 +117,29 @@ class HeadTrack {
 
  private:
   static constexpr size_t kKept = 256;     // lines: seconds of a frame at any line rate
-  static constexpr double kAhead_s = 0.5;  // how far past the last line it goes on
+  static constexpr double kAhead_s = 0.5;  // how far past the last line when_at goes on
+  // Two lines this many times further apart than their angles take at the
+  // steady rate: the instrument stopped between them.
+  static constexpr double kStallFactor = 1.25;
+  static constexpr size_t kRateLines = 32;  // the steady rate: the median of these last pairs
+  // The head's steady rate (deg/s, signed) and line time (s): the medians
+  // over the last kRateLines pairs of lines.
+  std::pair<double, double> steady_rate() const {
+    std::vector<double> rates, times;
+    for (size_t i = lines_.size() > kRateLines ? lines_.size() - kRateLines : 1; i < lines_.size();
+         ++i) {
+      const double dt = lines_[i].first - lines_[i - 1].first;
+      if (dt <= 0) continue;
+      rates.push_back((lines_[i].second - lines_[i - 1].second) / dt);
+      times.push_back(dt);
+    }
+    if (rates.empty()) return {0.0, 0.0};
+    auto median = [](std::vector<double>& v) {
+      std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+      return v[v.size() / 2];
+    };
+    return {median(rates), median(times)};
+  }
   static double seconds(Clock::time_point t) {
     return std::chrono::duration<double>(t.time_since_epoch()).count();
   }

@@ -143,6 +143,7 @@ bool LmsSimulator::session(const Link& link) {
   // carry a line in a period.
   auto pace = period;
   auto due = Clock::now();
+  int stalled_line = -1;  // the stall fault's line, once this scan stood at it
   // The instrument's timer counts from the scan's start (ST); each line's
   // reading, at its first point, is kept for resends.
   auto scan_start = due;
@@ -294,6 +295,7 @@ bool LmsSimulator::session(const Link& link) {
             next = static_cast<int>(first);
             scanning = next < lines;
             due = scan_start = Clock::now();
+            stalled_line = -1;
             pace = period;
             if (bytes_per_s > 0 && period.count() > 0 && scanning)
               pace = std::max(period, std::chrono::duration<double>(
@@ -362,12 +364,17 @@ bool LmsSimulator::session(const Link& link) {
     // The next line of the frame.
     if (next == o_.faults.low_batt_at_line && !send_text(lms::encode_message({"ERROR:LOW_BATT"})))
       return true;
-    if (next == o_.faults.stall_at_line && o_.faults.stall_ms > 0) {
-      // The instrument stops at this line, then scans on from it.
+    if (next == o_.faults.stall_at_line && o_.faults.stall_ms > 0 && stalled_line != next) {
+      // The instrument stops at this line, then scans on from it. Paced, on
+      // its own clock: the head's motion holds the stall (scan_head), and the
+      // line is due that much later, whenever this process comes here.
+      stalled_line = next;
+      if (pace.count() > 0) {
+        due += std::chrono::milliseconds(o_.faults.stall_ms);
+        continue;
+      }
       hold_head(line_ugon4(next));
       std::this_thread::sleep_for(std::chrono::milliseconds(o_.faults.stall_ms));
-      due = Clock::now();
-      if (pace.count() > 0) scan_head(due, next, lines - 1, pace.count());
     }
     // Paced, the line was scanned at its time (the head turning steadily
     // through it) even when this process comes to send it late: the
@@ -412,6 +419,11 @@ void LmsSimulator::scan_head(Clock::time_point t0, int first, int last, double l
   head_.first = first;
   head_.last = std::max(first, last);
   head_.line_s = line_s;
+  if (o_.faults.stall_at_line >= first && o_.faults.stall_at_line <= head_.last &&
+      o_.faults.stall_ms > 0) {
+    head_.stall_line = o_.faults.stall_at_line;
+    head_.stall_s = o_.faults.stall_ms * 1e-3;
+  }
 }
 
 int32_t LmsSimulator::line_ugon4(int line) const {
@@ -421,7 +433,12 @@ int32_t LmsSimulator::line_ugon4(int line) const {
 double LmsSimulator::head_ugon4_at(Clock::time_point t) const {
   std::lock_guard lock(head_m_);
   if (head_.frame) {
-    const double u = std::chrono::duration<double>(t - head_.t0).count() / head_.line_s;
+    double s = std::chrono::duration<double>(t - head_.t0).count();
+    if (head_.stall_line >= 0) {
+      const double stall_at = (head_.stall_line - head_.first) * head_.line_s;
+      if (s > stall_at) s = std::max(stall_at, s - head_.stall_s);  // standing, then on
+    }
+    const double u = s / head_.line_s;
     if (u <= 0) return line_ugon4(head_.first);
     const double k = std::floor(u);
     if (head_.first + k >= head_.last) return line_ugon4(head_.last);

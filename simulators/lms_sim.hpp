@@ -97,13 +97,16 @@ class LmsSimulator {
   std::atomic<int> lines_sent_{0};
   // The head's motion (kept across connections), in 10^-4 gon: from `from`
   // at t0 to `to` at t1, steadily; or a paced frame's, through line `first`
-  // at t0 and each next line `line_s` later, held at line `last`.
+  // at t0 and each next line `line_s` later, held at line `last`; standing
+  // `stall_s` at line `stall_line` (the stall fault) on the way.
   struct HeadMotion {
     std::chrono::steady_clock::time_point t0{}, t1{};
     double from = 0, to = 0;
     bool frame = false;
     int first = 0, last = 0;
     double line_s = 0;
+    int stall_line = -1;
+    double stall_s = 0;
   };
   void turn_head(std::chrono::steady_clock::time_point t0, double from,
                  std::chrono::steady_clock::time_point t1, double to);

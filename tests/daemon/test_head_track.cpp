@@ -76,6 +76,37 @@ TEST(HeadTrack, SaysWhenTheHeadWillReachAnAngleBeforeAnyLinePastItHasCome) {
   EXPECT_FALSE(h.when_at(true_angle(kHostStart + 1.6)));
 }
 
+TEST(HeadTrack, AnInstrumentThatStopsBetweenTwoLinesStoodAtTheLatersAngle) {
+  // Lines every 50 ms; after line 19 (timer 0.95 s, 13.8 deg) the
+  // instrument stops for 1.5 s before it scans line 20 at 14.0 deg: it turned
+  // through line 19 in 50 ms, then stood at 14.0 deg until 2.50 s.
+  HeadTrack h;
+  for (int k = 0; k < 20; ++k)
+    h.add(line(0.05 * k, kHostStart + 0.05 * k), true_angle(kHostStart + 0.05 * k));
+  const double stalled = kStart + kRate * 1.0;
+  const double shot = kHostStart + 1.3;  // in the stall
+  // Before a line past it has come, the head is taken no further than one
+  // line past the last (the old extrapolation put it at 15.4 deg).
+  EXPECT_FALSE(h.reached(at(shot)));
+  EXPECT_NEAR(h.angle_at(at(shot)), stalled, 1e-9);
+  EXPECT_NEAR(h.angle_at(at(kHostStart + 0.97)), kStart + kRate * 0.97, 1e-9);
+  for (int k = 20; k < 25; ++k) {
+    const double timer = 1.5 + 0.05 * k;
+    h.add(line(timer, kHostStart + timer), kStart + kRate * 0.05 * k);
+  }
+  EXPECT_TRUE(h.reached(at(shot)));
+  EXPECT_NEAR(h.angle_at(at(shot)), stalled, 1e-9);
+  EXPECT_NEAR(h.angle_at(at(kHostStart + 0.97)), kStart + kRate * 0.97, 1e-9);   // turning still
+  EXPECT_NEAR(h.angle_at(at(kHostStart + 2.51)), stalled + kRate * 0.01, 1e-9);  // on again
+  // Lines lost in between (three records dropped) are no stall: the head
+  // turned through them at its rate.
+  HeadTrack g;
+  for (int k = 0; k < 30; ++k)
+    if (k < 10 || k > 12)
+      g.add(line(0.05 * k, kHostStart + 0.05 * k), true_angle(kHostStart + 0.05 * k));
+  EXPECT_NEAR(g.angle_at(at(kHostStart + 0.57)), true_angle(kHostStart + 0.57), 1e-9);
+}
+
 TEST(HeadTrack, ATimerThatStandsStillIsReplacedByTheArrivals) {
   HeadTrack h;
   for (int k = 0; k < 10; ++k)

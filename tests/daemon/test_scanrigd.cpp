@@ -354,6 +354,35 @@ TEST_F(Rig, OverASerialLinkEveryLineArrivesInOrderAndTheScanEnds) {
   }
 }
 
+TEST_F(Rig, AShotWhileTheInstrumentStallsGetsTheAngleWhereTheHeadStood) {
+  // One photo planned at 60 deg; the instrument stops for 1.5 s before the
+  // line about 1 deg short of it (lines 0.36 deg apart, 21.6 deg/s). The
+  // daemon fires the shot by the lines' pace before that line, so the photo
+  // sees the head standing there; its angle comes from the lines on both
+  // sides of the exposure, once the scan goes on (the lines before it alone
+  // put it at 60 deg, 1 deg off, and too close to its plan to be retaken).
+  const double step = 166.5 / 462, planned = 60;
+  const int stall_line = int(std::lround(planned / step - 0.5 - 1.0 / step));
+  start_rig({"--stall-at", std::to_string(stall_line), "--stall-ms", "1500"});
+  start_daemon();
+  auto r = ask({{"cmd", "start"}, {"plan", {{"pan_deg", {planned}}}}});
+  ASSERT_TRUE(r && (*r)["ok"] == true) << (r ? r->dump() : "no reply");
+  const json s =
+      wait_for([](const json& st) { return st["state"] == "idle" && st.contains("result"); }, 240s,
+               "the scan's end");
+  EXPECT_EQ(s["lines"], 462);
+  EXPECT_EQ(slurp(dir_ + "/daemon.log").find("retaking"), std::string::npos)
+      << slurp(dir_ + "/daemon.log");
+  const json meta = json::parse(slurp(s["session_dir"].get<std::string>() + "/photos/00.json"));
+  const auto pans = truth_pans();
+  ASSERT_TRUE(pans.count(meta["sequence"].get<uint32_t>())) << meta.dump();
+  const double truth = pans.at(meta["sequence"].get<uint32_t>());
+  std::printf("photo 0: the head stood at %.4f deg, recorded %.4f deg, planned %.1f deg\n", truth,
+              meta["pan_deg"].get<double>(), planned);
+  EXPECT_GT(planned - truth, 0.5) << "the shot came before the stall";
+  EXPECT_NEAR(meta["pan_deg"].get<double>(), truth, 0.1);
+}
+
 TEST_F(Rig, KillNineMidScanThenResumeKeepsEveryIntactLineAndCompletes) {
   start_rig();
   start_daemon();
