@@ -378,6 +378,7 @@ int main(int argc, char** argv) {
           ro.ransac.min_trials = 5;
           ro.ransac.sample_size = -3;  // a third of the pairs, resolved per call
           ro.ransac.threshold = 15;
+          ro.ransac.local_optimisation = false;  // every trial a full calibration, as the paper's
         }
         CameraPrior prior;
         prior.focal_px = st.nominal.camera.focal_px;

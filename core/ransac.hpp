@@ -1,7 +1,8 @@
 // RANSAC as a template over an estimator (COLMAP-style): the estimator fits
 // a model to a sample and scores one correspondence; RANSAC samples, keeps
 // the model with the most inliers, adapts its trial count to the inlier
-// ratio found so far, and refits on the inliers.
+// ratio found so far, and refits on the inliers. An estimator with a quick
+// fit gets locally optimised RANSAC (RansacQuickEstimator).
 #pragma once
 
 #include <algorithm>
@@ -27,6 +28,17 @@ concept RansacEstimator = requires(const E& e, std::span<const int> idx, const t
   { e.residual(m, i) } -> std::convertible_to<double>;
 };
 
+// An estimator that also fits a quick, rougher model to a sample (a linear
+// stage without its nonlinear refinement): RANSAC's trials then use the
+// quick fit, and only a trial that finds more inliers than any quick fit
+// before it is fitted in full, on those inliers (Chum, Matas and Kittler's
+// locally optimised RANSAC, 2003).
+template <class E>
+concept RansacQuickEstimator = RansacEstimator<E> &&
+    requires(const E& e, std::span<const int> idx) {
+  { e.fit_quick(idx) } -> std::same_as<std::optional<typename E::Model>>;
+};
+
 struct RansacOptions {
   double threshold = 15;  // inlier residual; paper section 3.2: 15 pixels
   // 0: the estimator's minimal sample; -k: a k-th of the correspondences
@@ -37,6 +49,10 @@ struct RansacOptions {
   double confidence = 0.999;  // adaptive stop: P(at least one all-inlier sample)
   bool adaptive = true;       // false: exactly min_trials trials, as the paper
   uint32_t seed = 1;
+  // With an estimator that has a quick fit (RansacQuickEstimator): trials
+  // use it, and the best so far are fitted in full (see there).
+  bool local_optimisation = true;
+  int local_rounds = 3;  // full fits on the inliers, at most, per better quick fit
 };
 
 enum class RansacStop { kConfidence, kMaxTrials, kFixedTrials, kTooFewPoints, kNoModel };
@@ -71,16 +87,48 @@ RansacReport<typename E::Model> ransac(const E& est, const RansacOptions& opt) {
   std::iota(all.begin(), all.end(), 0);
   std::vector<uint8_t> mask(n);
   int needed = opt.adaptive ? opt.max_trials : opt.min_trials;
+  int best_quick = 0;
   for (rep.trials = 0; rep.trials < needed; ++rep.trials) {
     // Partial Fisher-Yates: the first k entries become the sample.
     for (int i = 0; i < k; ++i)
       std::swap(all[i], all[i + std::uniform_int_distribution<int>(0, n - 1 - i)(gen)]);
-    const auto m = est.fit(std::span<const int>(all.data(), k));
+    const std::span<const int> sample(all.data(), k);
+    std::optional<Model> m;
+    if constexpr (RansacQuickEstimator<E>) {
+      m = opt.local_optimisation ? est.fit_quick(sample) : est.fit(sample);
+    } else {
+      m = est.fit(sample);
+    }
     if (!m) continue;
     int count = 0;
     for (int i = 0; i < n; ++i) {
       mask[i] = est.residual(*m, i) < opt.threshold;
       count += mask[i];
+    }
+    if constexpr (RansacQuickEstimator<E>) {
+      if (opt.local_optimisation && count > best_quick) {
+        best_quick = count;
+        // The full fit on the quick model's inliers (or its sample), again
+        // on the full fit's while they grow.
+        for (int round = 0; round < opt.local_rounds; ++round) {
+          std::vector<int> in;
+          for (int i = 0; i < n; ++i)
+            if (mask[i]) in.push_back(i);
+          if (static_cast<int>(in.size()) < k) in.assign(sample.begin(), sample.end());
+          const auto full = est.fit(in);
+          if (!full) break;
+          int c2 = 0;
+          std::vector<uint8_t> m2(n);
+          for (int i = 0; i < n; ++i) {
+            m2[i] = est.residual(*full, i) < opt.threshold;
+            c2 += m2[i];
+          }
+          if (c2 < count || (round > 0 && c2 == count)) break;
+          m = full;
+          count = c2;
+          mask = std::move(m2);
+        }
+      }
     }
     if (count > rep.num_inliers) {
       rep.num_inliers = count;

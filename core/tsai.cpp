@@ -472,4 +472,16 @@ std::optional<TsaiCamera> TsaiEstimator::fit(std::span<const int> sample) const 
   return r->camera;
 }
 
+std::optional<TsaiCamera> TsaiEstimator::fit_quick(std::span<const int> sample) const {
+  if (intrinsics_) return fit(sample);
+  std::vector<Correspondence> sub;
+  sub.reserve(sample.size());
+  for (int i : sample) sub.push_back(points_[i]);
+  TsaiOptions o = options_;
+  o.refine = false;
+  auto r = calibrate_tsai(sub, width_, height_, o);
+  if (!r) return std::nullopt;
+  return r->camera;
+}
+
 }  // namespace scanrig

@@ -86,6 +86,8 @@ class TsaiEstimator {
   int size() const { return static_cast<int>(points_.size()); }
   int min_sample() const;
   std::optional<TsaiCamera> fit(std::span<const int> sample) const;
+  // Tsai's linear stage alone (the full fit with known intrinsics).
+  std::optional<TsaiCamera> fit_quick(std::span<const int> sample) const;
   double residual(const TsaiCamera& m, int i) const { return reprojection_error(m, points_[i]); }
 
  private:

@@ -529,30 +529,37 @@ TEST_F(Registration, WeighsThePlanarAndThePoseSearchCamerasAndKeepsTheCloserFit)
 // the farther camera looks, so that it alone is within a gate between the
 // two turns; the candidates do not depend on it.
 TEST_F(Registration, OfTwoFailingCamerasTheOneWithinTheRigsTurnIsKept) {
+  // On photos whose two cameras look apart by more than 0.2 deg (on the
+  // others the rule has nothing to tell apart).
   const sim::Station& st = *station_;
-  auto [shot, place, ro] = pan_start(1);
-  ASSERT_TRUE(place);
-  ro.gate_min_inliers = 1000000;
-  const RegistrationReport both = register_photo(st.scan, shot.image, *place, ro);
-  ASSERT_FALSE(both.success);
-  ASSERT_EQ(both.candidates.size(), 2u);
-  const auto &planar = both.candidates[0], &search = both.candidates[1];
-  ASSERT_FALSE(planar.success || search.success);
-  const bool search_closer = search.edge_fit_px < planar.edge_fit_px;
-  EXPECT_EQ(both.pose_search.used, search_closer) << "both within the turn: the closer fit";
-  const auto& farther = search_closer ? planar : search;
-  ASSERT_TRUE(farther.camera);
+  int tested = 0;
+  for (int k : {1, 2}) {
+    auto [shot, place, ro] = pan_start(k);
+    ASSERT_TRUE(place);
+    ro.gate_min_inliers = 1000000;
+    const RegistrationReport both = register_photo(st.scan, shot.image, *place, ro);
+    ASSERT_FALSE(both.success);
+    ASSERT_EQ(both.candidates.size(), 2u);
+    const auto &planar = both.candidates[0], &search = both.candidates[1];
+    ASSERT_FALSE(planar.success || search.success);
+    const bool search_closer = search.edge_fit_px < planar.edge_fit_px;
+    EXPECT_EQ(both.pose_search.used, search_closer) << "both within the turn: the closer fit";
+    const auto& farther = search_closer ? planar : search;
+    ASSERT_TRUE(farther.camera);
 
-  ro.tsai.prior->rotation = view_rotation(*farther.camera);
-  const RegistrationReport toward = register_photo(st.scan, shot.image, *place, ro);
-  ASSERT_EQ(toward.candidates.size(), 2u);
-  const auto &f = toward.candidates[search_closer ? 0 : 1], &c = toward.candidates[search_closer];
-  ASSERT_GT(f.edge_fit_px, c.edge_fit_px) << "the same two cameras";
-  ASSERT_LT(f.turn_from_rig_deg + 0.2, c.turn_from_rig_deg);
-  ro.gate_max_turn_from_rig_deg = 0.5 * (f.turn_from_rig_deg + c.turn_from_rig_deg);
-  const RegistrationReport turned = register_photo(st.scan, shot.image, *place, ro);
-  ASSERT_FALSE(turned.success);
-  EXPECT_EQ(turned.pose_search.used, !search_closer) << turned.reason;
+    ro.tsai.prior->rotation = view_rotation(*farther.camera);
+    const RegistrationReport toward = register_photo(st.scan, shot.image, *place, ro);
+    ASSERT_EQ(toward.candidates.size(), 2u);
+    const auto &f = toward.candidates[search_closer ? 0 : 1], &c = toward.candidates[search_closer];
+    ASSERT_GT(f.edge_fit_px, c.edge_fit_px) << "the same two cameras";
+    if (f.turn_from_rig_deg + 0.2 >= c.turn_from_rig_deg) continue;
+    ++tested;
+    ro.gate_max_turn_from_rig_deg = 0.5 * (f.turn_from_rig_deg + c.turn_from_rig_deg);
+    const RegistrationReport turned = register_photo(st.scan, shot.image, *place, ro);
+    ASSERT_FALSE(turned.success);
+    EXPECT_EQ(turned.pose_search.used, !search_closer) << turned.reason;
+  }
+  EXPECT_GT(tested, 0) << "no photo had two cameras apart";
 }
 
 // With a rectangle the rig gives no rotation, but the rescaling implies one

@@ -182,6 +182,73 @@ TEST(TsaiRansac, FindsThePlantedOutliers) {
   }
 }
 
+// A line y = a x + b through 2-D points: the quick fit passes through two
+// of them, the full one is least squares; both count their calls.
+struct LineEstimator {
+  using Model = Eigen::Vector2d;  // a, b
+  std::span<const Eigen::Vector2d> pts;
+  mutable int quick_fits = 0, full_fits = 0;
+  int size() const { return static_cast<int>(pts.size()); }
+  int min_sample() const { return 2; }
+  std::optional<Model> fit_quick(std::span<const int> s) const {
+    ++quick_fits;
+    const Eigen::Vector2d p = pts[s[0]], q = pts[s[1]];
+    if (std::abs(q.x() - p.x()) < 1e-9) return std::nullopt;
+    const double a = (q.y() - p.y()) / (q.x() - p.x());
+    return Model(a, p.y() - a * p.x());
+  }
+  std::optional<Model> fit(std::span<const int> s) const {
+    ++full_fits;
+    Eigen::MatrixXd A(s.size(), 2);
+    Eigen::VectorXd y(s.size());
+    for (size_t i = 0; i < s.size(); ++i) {
+      A.row(Eigen::Index(i)) << pts[s[i]].x(), 1;
+      y(Eigen::Index(i)) = pts[s[i]].y();
+    }
+    return Model(A.colPivHouseholderQr().solve(y));
+  }
+  double residual(const Model& m, int i) const {
+    return std::abs(pts[i].y() - (m(0) * pts[i].x() + m(1)));
+  }
+};
+
+TEST(Ransac, LocallyOptimisedFitsInFullOnlyTheTrialsThatFindMoreInliers) {
+  // 200 points, 60 % of them anywhere, the rest within noise of y = 0.5 x + 2.
+  std::mt19937 g(12);
+  std::uniform_real_distribution<double> U(0, 100);
+  std::normal_distribution<double> N(0, 0.5);
+  std::vector<Eigen::Vector2d> pts;
+  std::vector<uint8_t> on_line;
+  for (int i = 0; i < 200; ++i) {
+    const double x = U(g);
+    on_line.push_back(i % 5 < 2);
+    pts.emplace_back(x, on_line.back() ? 0.5 * x + 2 + N(g) : U(g));
+  }
+  RansacOptions o;
+  o.threshold = 2;
+  const LineEstimator lo{pts};
+  const auto a = ransac(lo, o);
+  o.local_optimisation = false;
+  const LineEstimator plain{pts};
+  const auto b = ransac(plain, o);
+  ASSERT_TRUE(a.model && b.model);
+  // Every trial of the plain run is a full fit; the optimised run's trials
+  // are quick, and a full fit follows only a better quick one (each at
+  // least one more inlier: a few of the 200), plus the final refit.
+  EXPECT_EQ(plain.quick_fits, 0);
+  EXPECT_EQ(plain.full_fits, b.trials + 1);
+  EXPECT_EQ(lo.quick_fits, a.trials);
+  EXPECT_LT(lo.full_fits, 20) << a.trials << " trials";
+  EXPECT_GT(a.trials, lo.full_fits);
+  for (const auto* r : {&a, &b}) {
+    EXPECT_NEAR((*r->model)(0), 0.5, 0.01);
+    EXPECT_NEAR((*r->model)(1), 2, 0.5);
+    int missed = 0;
+    for (size_t i = 0; i < pts.size(); ++i) missed += on_line[i] && !r->inliers[i];
+    EXPECT_LE(missed, 2);
+  }
+}
+
 TEST(Ransac, PaperSettingsRunExactlyFiveTrials) {
   std::mt19937 g(11);
   const TsaiCamera truth = truth_camera(g, 10);
@@ -189,7 +256,8 @@ TEST(Ransac, PaperSettingsRunExactlyFiveTrials) {
   const TsaiEstimator est(pts, truth.width, truth.height, TsaiOptions{});
   RansacOptions o;  // paper section 3.2: 5 trials, a third of the pairs, 15 px
   o.adaptive = false;
-  o.sample_size = -3;  // a third of the pairs
+  o.sample_size = -3;            // a third of the pairs
+  o.local_optimisation = false;  // each trial a full calibration
   const auto rep = ransac(est, o);
   EXPECT_EQ(rep.trials, 5);
   EXPECT_EQ(rep.stop, RansacStop::kFixedTrials);
