@@ -86,6 +86,21 @@ RansacReport<typename E::Model> ransac(const E& est, const RansacOptions& opt) {
   std::vector<int> all(n);
   std::iota(all.begin(), all.end(), 0);
   std::vector<uint8_t> mask(n);
+  // The correspondences within the threshold of `m` into `in`; their count.
+  auto score = [&](const Model& m, std::vector<uint8_t>& in) {
+    int count = 0;
+    for (int i = 0; i < n; ++i) {
+      in[i] = est.residual(m, i) < opt.threshold;
+      count += in[i];
+    }
+    return count;
+  };
+  auto indices = [&](const std::vector<uint8_t>& in) {
+    std::vector<int> out;
+    for (int i = 0; i < n; ++i)
+      if (in[i]) out.push_back(i);
+    return out;
+  };
   int needed = opt.adaptive ? opt.max_trials : opt.min_trials;
   int best_quick = 0;
   for (rep.trials = 0; rep.trials < needed; ++rep.trials) {
@@ -100,29 +115,19 @@ RansacReport<typename E::Model> ransac(const E& est, const RansacOptions& opt) {
       m = est.fit(sample);
     }
     if (!m) continue;
-    int count = 0;
-    for (int i = 0; i < n; ++i) {
-      mask[i] = est.residual(*m, i) < opt.threshold;
-      count += mask[i];
-    }
+    int count = score(*m, mask);
     if constexpr (RansacQuickEstimator<E>) {
       if (opt.local_optimisation && count > best_quick) {
         best_quick = count;
         // The full fit on the quick model's inliers (or its sample), again
         // on the full fit's while they grow.
         for (int round = 0; round < opt.local_rounds; ++round) {
-          std::vector<int> in;
-          for (int i = 0; i < n; ++i)
-            if (mask[i]) in.push_back(i);
+          std::vector<int> in = indices(mask);
           if (static_cast<int>(in.size()) < k) in.assign(sample.begin(), sample.end());
           const auto full = est.fit(in);
           if (!full) break;
-          int c2 = 0;
           std::vector<uint8_t> m2(n);
-          for (int i = 0; i < n; ++i) {
-            m2[i] = est.residual(*full, i) < opt.threshold;
-            c2 += m2[i];
-          }
+          const int c2 = score(*full, m2);
           if (c2 < count || (round > 0 && c2 == count)) break;
           m = full;
           count = c2;
@@ -151,16 +156,10 @@ RansacReport<typename E::Model> ransac(const E& est, const RansacOptions& opt) {
     return rep;
   }
   // Refit on all inliers, then take the refit's inliers if it is no worse.
-  std::vector<int> in;
-  for (int i = 0; i < n; ++i)
-    if (rep.inliers[i]) in.push_back(i);
+  const std::vector<int> in = indices(rep.inliers);
   if (static_cast<int>(in.size()) >= est.min_sample()) {
     if (auto refit = est.fit(in)) {
-      int count = 0;
-      for (int i = 0; i < n; ++i) {
-        mask[i] = est.residual(*refit, i) < opt.threshold;
-        count += mask[i];
-      }
+      const int count = score(*refit, mask);
       if (count >= rep.num_inliers) {
         rep.model = refit;
         rep.inliers = mask;

@@ -456,10 +456,15 @@ TsaiEstimator::TsaiEstimator(std::span<const Correspondence> points, const TsaiC
 
 int TsaiEstimator::min_sample() const { return intrinsics_ ? 4 : 7; }
 
-std::optional<TsaiCamera> TsaiEstimator::fit(std::span<const int> sample) const {
+std::vector<Correspondence> TsaiEstimator::subset(std::span<const int> sample) const {
   std::vector<Correspondence> sub;
   sub.reserve(sample.size());
   for (int i : sample) sub.push_back(points_[i]);
+  return sub;
+}
+
+std::optional<TsaiCamera> TsaiEstimator::fit(std::span<const int> sample) const {
+  const std::vector<Correspondence> sub = subset(sample);
   // Small samples: the linear stage plus a short refinement keeps trials cheap.
   TsaiOptions o = options_;
   if (static_cast<int>(sub.size()) < 2 * min_sample()) {
@@ -474,12 +479,9 @@ std::optional<TsaiCamera> TsaiEstimator::fit(std::span<const int> sample) const 
 
 std::optional<TsaiCamera> TsaiEstimator::fit_quick(std::span<const int> sample) const {
   if (intrinsics_) return fit(sample);
-  std::vector<Correspondence> sub;
-  sub.reserve(sample.size());
-  for (int i : sample) sub.push_back(points_[i]);
   TsaiOptions o = options_;
   o.refine = false;
-  auto r = calibrate_tsai(sub, width_, height_, o);
+  auto r = calibrate_tsai(subset(sample), width_, height_, o);
   if (!r) return std::nullopt;
   return r->camera;
 }

@@ -91,6 +91,7 @@ class TsaiEstimator {
   double residual(const TsaiCamera& m, int i) const { return reprojection_error(m, points_[i]); }
 
  private:
+  std::vector<Correspondence> subset(std::span<const int> sample) const;
   std::span<const Correspondence> points_;
   int width_ = 0, height_ = 0;
   std::optional<TsaiCamera> intrinsics_;
