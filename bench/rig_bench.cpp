@@ -10,7 +10,10 @@
 // JSON.
 //
 // Usage: rig_bench [--line-rate HZ] [--photos K] [--seed N] [--json FILE] [--dir DIR]
-//                  [--trigger-delay-us US]
+//                  [--trigger-delay-us US] [--sessions N]
+// --sessions N: N whole scans one after the other on the same rig, each
+// session after the first starting from the rig the one before measured
+// (processing.carry_rig: docs/daemon.md); a table for each.
 // --trigger-delay-us: camera_device.trigger_delay_us in the daemon's
 // configuration (2000, the simulated camera's data sheet: its delay is
 // 2000 +- 500; 0 shows what an unconfigured delay costs).
@@ -29,9 +32,12 @@
 #include <nlohmann/json.hpp>
 #include <thread>
 
+#include "core/camera_io.hpp"
+#include "core/ptx.hpp"
 #include "daemon/control.hpp"
 #include "daemon/daemon.hpp"
 #include "simulators/rig.hpp"
+#include "simulators/station.hpp"
 
 namespace {
 
@@ -54,6 +60,7 @@ int main(int argc, char** argv) {
   std::string json_path = "bench-rig.json";
   std::string keep_dir;
   double trigger_delay_us = 2000;
+  int sessions = 1;
   // Each option takes a value; anything else (--help among them) prints the
   // usage instead of starting a two-minute run.
   for (int i = 1; i < argc; i += 2) {
@@ -70,10 +77,12 @@ int main(int argc, char** argv) {
       keep_dir = argv[i + 1];
     else if (has_value && !std::strcmp(argv[i], "--trigger-delay-us"))
       trigger_delay_us = std::atof(argv[i + 1]);
+    else if (has_value && !std::strcmp(argv[i], "--sessions"))
+      sessions = std::max(1, std::atoi(argv[i + 1]));
     else {
       std::fprintf(stderr,
                    "usage: rig_bench [--line-rate HZ] [--photos K] [--seed N] [--json FILE] "
-                   "[--dir DIR] [--trigger-delay-us US]\n");
+                   "[--dir DIR] [--trigger-delay-us US] [--sessions N]\n");
       return 2;
     }
   }
@@ -125,123 +134,157 @@ int main(int argc, char** argv) {
     auto a = scanrig::control_request(sock, r, std::chrono::seconds(20));
     return a ? *a : json{{"ok", false}};
   };
-  const auto t0 = Clock::now();
-  const json started = ask({{"cmd", "start"}, {"plan", {{"photos", photos}}}});
-  if (!started.value("ok", false)) {
-    std::fprintf(stderr, "rig_bench: start: %s\n", started.dump().c_str());
-    stop = true;
-    d.join();
-    rig.join();
-    return 2;
+  json runs = json::array();
+  for (int session = 0; session < sessions; ++session) {
+    if (sessions > 1)
+      std::printf("%ssession %d of %d\n", session ? "\n" : "", session + 1, sessions);
+    const auto t0 = Clock::now();
+    const json started = ask({{"cmd", "start"}, {"plan", {{"photos", photos}}}});
+    if (!started.value("ok", false)) {
+      std::fprintf(stderr, "rig_bench: start: %s\n", started.dump().c_str());
+      stop = true;
+      d.join();
+      rig.join();
+      return 2;
+    }
+    double scan_end_s = -1;
+    int last_lines = 0;
+    json s;
+    for (;;) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(200));
+      s = ask({{"cmd", "status"}});
+      const int lines = s.value("lines", 0);
+      if (scan_end_s < 0 && s.value("state", "") != "scanning" &&
+          lines == s.value("lines_total", -1))
+        scan_end_s = std::chrono::duration<double>(Clock::now() - t0).count();
+      last_lines = lines;
+      if (s.value("state", "") == "idle" && s.contains("result")) break;
+      if (s.value("state", "") == "error") break;
+    }
+    const double total_s = std::chrono::duration<double>(Clock::now() - t0).count();
+
+    // The pan angle the camera was really at, by frame sequence number.
+    std::map<uint32_t, double> true_pan;
+    {
+      std::ifstream f(dir / "truth" / "frames.jsonl");
+      for (std::string line; std::getline(f, line);) {
+        const json j = json::parse(line, nullptr, false);
+        if (j.is_object() && j.contains("sequence") && j.contains("pan_deg"))
+          true_pan[j["sequence"].get<uint32_t>()] = j["pan_deg"].get<double>();
+      }
+    }
+    // A photo's metadata in the session (discarded if it is not there).
+    auto photo_meta = [&](int index) {
+      char name[16];
+      std::snprintf(name, sizeof name, "%02d.json", index);
+      std::ifstream f(fs::path(s.value("session_dir", "")) / "photos" / name);
+      return json::parse(f, nullptr, false);
+    };
+    // How far the angle the daemon recorded for a shot is from where the
+    // head was at the exposure (nan: not taken, or no frame in the truth).
+    auto shot_error_deg = [&](const json& meta) {
+      if (!meta.is_object() || !meta.contains("sequence") || !meta.contains("pan_deg"))
+        return double(NAN);
+      const auto it = true_pan.find(meta["sequence"].get<uint32_t>());
+      if (it == true_pan.end()) return double(NAN);
+      // The simulator's angle is in [-180, 180), the daemon's in the sweep.
+      return std::remainder(meta["pan_deg"].get<double>() - it->second, 360.0);
+    };
+
+    // How far from its planned angle a shot was taken (nan: not taken).
+    auto from_plan_deg = [](const json& meta) {
+      if (!meta.is_object() || !meta.contains("planned_pan_deg") || !meta.contains("pan_deg"))
+        return double(NAN);
+      return meta["pan_deg"].get<double>() - meta["planned_pan_deg"].get<double>();
+    };
+
+    std::vector<double> latency, reg, preview, shot_err, off_plan, truth_err;
+    int registered = 0;
+    // How far each registered photo's camera is from the true one (the
+    // simulator's, at the frame's exposure): the median over the scan's
+    // points it sees, as registration_bench measures it.
+    const auto scan = scanrig::read_ptx_scan(s.value("session_dir", "") + "/scan.ptx");
+    auto error_px = [&](const json& p, const json& meta) {
+      if (!scan || p.value("state", "") != "registered" || !meta.is_object() ||
+          !meta.contains("sequence"))
+        return double(NAN);
+      char name[32];
+      std::snprintf(name, sizeof name, "frame-%06u.json", meta["sequence"].get<uint32_t>());
+      const auto truth = scanrig::read_truth_json((dir / "truth" / name).string());
+      const auto cam = scanrig::read_camera_yml(p.value("registration", "") + "/camera.yml");
+      if (!truth || !cam) return double(NAN);
+      return scanrig::sim::median_error_px(*scan, *truth, cam->camera, 2);
+    };
+    std::printf(
+        "photo  pan deg  from plan deg  shot err deg  state       placed by     err px  mean edge "
+        "px  "
+        "inliers  register s  preview s  preview latency s\n");
+    for (const json& p : s["photos"]) {
+      const json meta = photo_meta(p.value("index", 0));
+      const double err = shot_error_deg(meta), off = from_plan_deg(meta);
+      if (std::isfinite(err)) shot_err.push_back(std::abs(err));
+      if (std::isfinite(off)) off_plan.push_back(std::abs(off));
+      const bool r = p.value("state", "") == "registered";
+      const double px = error_px(p, meta);
+      if (std::isfinite(px)) truth_err.push_back(px);
+      registered += r;
+      if (p.contains("register_s")) reg.push_back(p["register_s"]);
+      if (p.contains("preview_latency_s")) latency.push_back(p["preview_latency_s"]);
+      if (p.contains("preview_s")) preview.push_back(p["preview_s"]);
+      std::printf(
+          "%5d  %7.2f  %13.4f  %12.4f  %-10s  %-12s  %6.2f  %12.2f  %7d  %10.2f  %9.2f  %17s\n",
+          p.value("index", 0), p.value("pan_deg", 0.0), off, err, p.value("state", "?").c_str(),
+          p.value("placed_by", "-").c_str(), px, p.value("mean_edge_px", -1.0),
+          p.value("inliers", 0), p.value("register_s", 0.0), p.value("preview_s", 0.0),
+          p.contains("preview_latency_s")
+              ? std::to_string(p["preview_latency_s"].get<double>()).substr(0, 5).c_str()
+              : "-");
+    }
+    const int columns = s.value("lines_total", 0);
+    const double scan_s = scan_end_s > 0 ? scan_end_s : total_s;
+    std::printf("\nlines %d of %d in %.1f s: %.2f lines/s stored (instrument %.1f lines/s)\n",
+                last_lines, columns, scan_s, last_lines / scan_s, rate);
+    std::printf(
+        "registered %d of %zu; register s median %.2f; preview s median %.2f; preview latency s "
+        "median %.2f, max %.2f (target 1.5); result %.1f s after the scan ended\n",
+        registered, s["photos"].size(), pct(reg, 0.5), pct(preview, 0.5), pct(latency, 0.5),
+        latency.empty() ? -1 : *std::max_element(latency.begin(), latency.end()), total_s - scan_s);
+    std::printf("camera against the truth px median %.2f, max %.2f; under 2 px %zd of %zu\n",
+                pct(truth_err, 0.5),
+                truth_err.empty() ? -1 : *std::max_element(truth_err.begin(), truth_err.end()),
+                std::count_if(truth_err.begin(), truth_err.end(), [](double e) { return e < 2; }),
+                truth_err.size());
+    std::printf(
+        "shot angle error deg (recorded against true, |.|) median %.4f, max %.4f over %zu\n",
+        pct(shot_err, 0.5),
+        shot_err.empty() ? -1 : *std::max_element(shot_err.begin(), shot_err.end()),
+        shot_err.size());
+    std::printf("shot from its planned angle deg (|.|) median %.4f, max %.4f over %zu\n",
+                pct(off_plan, 0.5),
+                off_plan.empty() ? -1 : *std::max_element(off_plan.begin(), off_plan.end()),
+                off_plan.size());
+    const json& rig_status = s.value("session_rig", json::object());
+    std::printf("session rig: %s\n", rig_status.dump().c_str());
+    runs.push_back(json{{"line_rate_hz", rate},
+                        {"from_plan_deg", off_plan},
+                        {"shot_error_deg_median", pct(shot_err, 0.5)},
+                        {"shot_error_deg", shot_err},
+                        {"lines", last_lines},
+                        {"scan_s", scan_s},
+                        {"stored_lines_per_s", last_lines / scan_s},
+                        {"total_s", total_s},
+                        {"registered", registered},
+                        {"truth_error_px", truth_err},
+                        {"register_s_median", pct(reg, 0.5)},
+                        {"preview_s_median", pct(preview, 0.5)},
+                        {"preview_latency_s_median", pct(latency, 0.5)},
+                        {"preview_latency_s", latency},
+                        {"status", s}});
   }
-  double scan_end_s = -1;
-  int last_lines = 0;
-  json s;
-  for (;;) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(200));
-    s = ask({{"cmd", "status"}});
-    const int lines = s.value("lines", 0);
-    if (scan_end_s < 0 && s.value("state", "") != "scanning" && lines == s.value("lines_total", -1))
-      scan_end_s = std::chrono::duration<double>(Clock::now() - t0).count();
-    last_lines = lines;
-    if (s.value("state", "") == "idle" && s.contains("result")) break;
-    if (s.value("state", "") == "error") break;
-  }
-  const double total_s = std::chrono::duration<double>(Clock::now() - t0).count();
   stop = true;
   d.join();
   rig.join();
-
-  // The pan angle the camera was really at, by frame sequence number.
-  std::map<uint32_t, double> true_pan;
-  {
-    std::ifstream f(dir / "truth" / "frames.jsonl");
-    for (std::string line; std::getline(f, line);) {
-      const json j = json::parse(line, nullptr, false);
-      if (j.is_object() && j.contains("sequence") && j.contains("pan_deg"))
-        true_pan[j["sequence"].get<uint32_t>()] = j["pan_deg"].get<double>();
-    }
-  }
-  // A photo's metadata in the session (discarded if it is not there).
-  auto photo_meta = [&](int index) {
-    char name[16];
-    std::snprintf(name, sizeof name, "%02d.json", index);
-    std::ifstream f(fs::path(s.value("session_dir", "")) / "photos" / name);
-    return json::parse(f, nullptr, false);
-  };
-  // How far the angle the daemon recorded for a shot is from where the
-  // head was at the exposure (nan: not taken, or no frame in the truth).
-  auto shot_error_deg = [&](const json& meta) {
-    if (!meta.is_object() || !meta.contains("sequence") || !meta.contains("pan_deg"))
-      return double(NAN);
-    const auto it = true_pan.find(meta["sequence"].get<uint32_t>());
-    if (it == true_pan.end()) return double(NAN);
-    // The simulator's angle is in [-180, 180), the daemon's in the sweep.
-    return std::remainder(meta["pan_deg"].get<double>() - it->second, 360.0);
-  };
-
-  // How far from its planned angle a shot was taken (nan: not taken).
-  auto from_plan_deg = [](const json& meta) {
-    if (!meta.is_object() || !meta.contains("planned_pan_deg") || !meta.contains("pan_deg"))
-      return double(NAN);
-    return meta["pan_deg"].get<double>() - meta["planned_pan_deg"].get<double>();
-  };
-
-  std::vector<double> latency, reg, preview, shot_err, off_plan;
-  int registered = 0;
-  std::printf(
-      "photo  pan deg  from plan deg  shot err deg  state       mean edge px  inliers  register s  "
-      "preview s  preview latency s\n");
-  for (const json& p : s["photos"]) {
-    const json meta = photo_meta(p.value("index", 0));
-    const double err = shot_error_deg(meta), off = from_plan_deg(meta);
-    if (std::isfinite(err)) shot_err.push_back(std::abs(err));
-    if (std::isfinite(off)) off_plan.push_back(std::abs(off));
-    const bool r = p.value("state", "") == "registered";
-    registered += r;
-    if (p.contains("register_s")) reg.push_back(p["register_s"]);
-    if (p.contains("preview_latency_s")) latency.push_back(p["preview_latency_s"]);
-    if (p.contains("preview_s")) preview.push_back(p["preview_s"]);
-    std::printf("%5d  %7.2f  %13.4f  %12.4f  %-10s  %12.2f  %7d  %10.2f  %9.2f  %17s\n",
-                p.value("index", 0), p.value("pan_deg", 0.0), off, err,
-                p.value("state", "?").c_str(), p.value("mean_edge_px", -1.0), p.value("inliers", 0),
-                p.value("register_s", 0.0), p.value("preview_s", 0.0),
-                p.contains("preview_latency_s")
-                    ? std::to_string(p["preview_latency_s"].get<double>()).substr(0, 5).c_str()
-                    : "-");
-  }
-  const int columns = s.value("lines_total", 0);
-  const double scan_s = scan_end_s > 0 ? scan_end_s : total_s;
-  std::printf("\nlines %d of %d in %.1f s: %.2f lines/s stored (instrument %.1f lines/s)\n",
-              last_lines, columns, scan_s, last_lines / scan_s, rate);
-  std::printf(
-      "registered %d of %zu; register s median %.2f; preview s median %.2f; preview latency s "
-      "median %.2f, max %.2f (target 1.5); result %.1f s after the scan ended\n",
-      registered, s["photos"].size(), pct(reg, 0.5), pct(preview, 0.5), pct(latency, 0.5),
-      latency.empty() ? -1 : *std::max_element(latency.begin(), latency.end()), total_s - scan_s);
-  std::printf("shot angle error deg (recorded against true, |.|) median %.4f, max %.4f over %zu\n",
-              pct(shot_err, 0.5),
-              shot_err.empty() ? -1 : *std::max_element(shot_err.begin(), shot_err.end()),
-              shot_err.size());
-  std::printf(
-      "shot from its planned angle deg (|.|) median %.4f, max %.4f over %zu\n", pct(off_plan, 0.5),
-      off_plan.empty() ? -1 : *std::max_element(off_plan.begin(), off_plan.end()), off_plan.size());
-  std::ofstream(json_path) << json{{"line_rate_hz", rate},
-                                   {"from_plan_deg", off_plan},
-                                   {"shot_error_deg_median", pct(shot_err, 0.5)},
-                                   {"shot_error_deg", shot_err},
-                                   {"lines", last_lines},
-                                   {"scan_s", scan_s},
-                                   {"stored_lines_per_s", last_lines / scan_s},
-                                   {"total_s", total_s},
-                                   {"registered", registered},
-                                   {"register_s_median", pct(reg, 0.5)},
-                                   {"preview_s_median", pct(preview, 0.5)},
-                                   {"preview_latency_s_median", pct(latency, 0.5)},
-                                   {"preview_latency_s", latency},
-                                   {"status", s}}
-                                  .dump(1)
-                           << "\n";
+  std::ofstream(json_path) << (sessions == 1 ? runs[0] : json{{"sessions", runs}}).dump(1) << "\n";
   if (keep_dir.empty()) fs::remove_all(dir);
   return 0;
 }

@@ -265,6 +265,7 @@ RigConfig parse_tables(const toml::table& root, const std::string& file) {
            one_of({"average", "rectangular", "weighted", "multiband"}));
     r.number("margin_deg", c.processing.margin_deg, 0, 90);
     r.boolean("session_rig", c.processing.session_rig);
+    r.boolean("carry_rig", c.processing.carry_rig);
     r.finish();
   }
   if (c.camera_device.trigger == "gpio" && c.gpio.trigger_line.empty())
@@ -389,6 +390,7 @@ std::string format_rig_config(const RigConfig& c) {
     o << "preview_blend = " << q(c.processing.preview_blend) << "\n";
     o << "margin_deg = " << c.processing.margin_deg << "\n";
     o << "session_rig = " << (c.processing.session_rig ? "true" : "false") << "\n";
+    o << "carry_rig = " << (c.processing.carry_rig ? "true" : "false") << "\n";
   }
   return o.str();
 }

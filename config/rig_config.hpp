@@ -93,6 +93,9 @@ struct ProcessingConfig {
   // Place photos by the rig fitted to the session's registered photos
   // (core/session_rig.hpp) once three agree; false: each photo alone.
   bool session_rig = true;
+  // With session_rig: keep the rig a finished session measured
+  // (STORAGE/rig.json) and start the next session with it (docs/daemon.md).
+  bool carry_rig = true;
   bool operator==(const ProcessingConfig&) const = default;
 };
 

@@ -16,6 +16,7 @@
 #include "config/rig_config.hpp"
 #include "daemon/control.hpp"
 #include "daemon/head_track.hpp"
+#include "daemon/learned_rig.hpp"
 #include "daemon/notify.hpp"
 #include "daemon/processor.hpp"
 #include "daemon/session.hpp"
@@ -434,6 +435,22 @@ class DaemonImpl final : public Daemon {
         parse_blend_mode(cfg_.processing.preview_blend).value_or(BlendMode::kWeighted);
     po.margin_deg = cfg_.processing.margin_deg;
     po.session_rig = cfg_.processing.session_rig;
+    if (po.session_rig && cfg_.processing.carry_rig) {
+      // The rig the last finished session measured; a file that is not one
+      // is reported and left for a person to look at, not used.
+      std::string why;
+      const std::string path = learned_rig_path(cfg_.storage.path);
+      auto learned = load_learned_rig(path, session_->rig(), &why);
+      if (!learned)
+        spdlog::warn("session {}: not carrying a rig: {}", info.id, learned.error().message);
+      else if (!*learned)
+        spdlog::info("session {}: not carrying a rig: {}", info.id, why);
+      else {
+        spdlog::info("session {}: starting from the rig session {} measured ({} photos registered)",
+                     info.id, (*learned)->session, (*learned)->photos);
+        po.carried_rig = (*learned)->rig;
+      }
+    }
     po.workers = cfg_.control.threads > 0
                      ? cfg_.control.threads
                      : std::max(1, int(std::thread::hardware_concurrency()) - 1);
@@ -693,10 +710,18 @@ class DaemonImpl final : public Daemon {
       return;
     }
     const FinalOutputs out = *processor_->final_outputs();
-    if (out.ok)
+    if (out.ok) {
       spdlog::info("session {}: {} of {} photos registered; texture {}, model {}",
                    session_->info().id, out.registered, out.photos, out.texture, out.glb);
-    else
+      if (const auto rig = processor_->rig_to_carry(); rig && cfg_.processing.carry_rig) {
+        const LearnedRig learned{*rig, session_->info().id, out.registered};
+        if (auto w =
+                save_learned_rig(learned_rig_path(cfg_.storage.path), learned, session_->rig());
+            !w)
+          spdlog::warn("session {}: the rig it measured is not kept: {}", session_->info().id,
+                       w.error().message);
+      }
+    } else
       spdlog::error("session {}: the texture failed: {}", session_->info().id, out.error);
     last_session_ = session_->info().id;
     session_.reset();  // the processor stays for status until the next start

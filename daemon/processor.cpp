@@ -85,6 +85,16 @@ Processor::Processor(const RigConfig& rig, std::string session_dir, const Proces
   const ScannerConfig& sc = rig.scanner;
   last_line_deg_ =
       sc.azimuth_start_deg + sc.azimuth_span_deg * (sc.columns - 1.0) / std::max(1, sc.columns);
+  if (o_.session_rig && o_.carried_rig) {
+    session_rig_ = o_.carried_rig;
+    session_rig_->lone_shot = false;
+    session_rig_->members.clear();
+    session_rig_->residual_px.clear();
+    session_rig_->edge_photos = 0;
+    rig_fitted_ = true;
+    rig_carried_ = true;
+    rig_version_ = 1;
+  }
   std::error_code ec;
   fs::create_directories(preview_dir(), ec);
   for (int i = 0; i < std::max(1, o_.workers); ++i) workers_.emplace_back([this] { worker(); });
@@ -281,10 +291,12 @@ void Processor::register_photo_now(int index, int attempt, bool rig_only) {
     // With a rig, the photo is placed by it (a check of its edges, a
     // fraction of a registration's time); alone only if it disagrees.
     std::optional<SessionRig> rig_now;
+    bool carried = false;
     if (o_.session_rig) {
       std::lock_guard lock(rig_m_);
       rig_now = session_rig_;
       version = rig_version_;
+      carried = rig_carried_;
     }
     std::string rig_said;
     if (rig_now) {
@@ -305,10 +317,11 @@ void Processor::register_photo_now(int index, int attempt, bool rig_only) {
       }
       if (r.success) {
         rep = std::move(r);
-        // A rig one photo founded (SessionRigOptions::lone_trusted_shot)
-        // needs the shots of the photos it places: each is registered
-        // alone as well, after its placement is in the preview.
-        if (rig_now->lone_shot && !rig_only) {
+        // A rig one photo founded (SessionRigOptions::lone_trusted_shot),
+        // or one carried from an earlier session, needs the shots of the
+        // photos it places: each is registered alone as well, after its
+        // placement is in the preview.
+        if ((rig_now->lone_shot || carried) && !rig_only) {
           std::lock_guard lock(m_);
           background_.push_back([this, index, attempt] { shot_job(index, attempt); });
           cv_.notify_all();
@@ -458,7 +471,13 @@ bool Processor::learn_from(int index, int attempt, const Scan& scan,
   {
     std::lock_guard lock(rig_m_);
     if (generation != shots_generation_) return false;  // a later photo's fit has more to go on
-    if (!fitted && !session_rig_) return false;
+    // A rig carried from an earlier session was fitted to a whole session
+    // and refined on its edges: one photo's camera does not replace it,
+    // photos that agree with each other do (a camera remounted since: the
+    // carried rig's checks refuse the photos, which then register alone).
+    if (fitted && rig_carried_ && fitted->lone_shot) fitted.reset();
+    if (!fitted && (!session_rig_ || rig_carried_)) return false;  // a carried rig stands till then
+    rig_carried_ = false;
     session_rig_ = std::move(fitted);
     rig_fitted_ = session_rig_.has_value();
     version = ++rig_version_;
@@ -552,6 +571,25 @@ void Processor::place_by_final_rig(const Scan& scan) {
     std::lock_guard rig_lock(rig_m_);
     placed_with_[p.index] = version;
   }
+  // Carried to the next session when it placed half the photos or more:
+  // their edges at its cameras are its evidence.
+  std::lock_guard lock(m_);
+  std::lock_guard rig_lock(rig_m_);
+  int by_rig = 0;
+  for (const Settled& s : settled) {
+    const PhotoProgress& q = photos_[size_t(s.progress.index)];
+    by_rig += q.state == PhotoState::kRegistered && q.by_rig && placed_with_[q.index] == version;
+  }
+  if (!settled.empty() && 2 * by_rig >= int(settled.size())) {
+    rig_to_carry_ = rig;
+    rig_to_carry_->members.clear();
+    rig_to_carry_->residual_px.clear();
+  }
+}
+
+std::optional<SessionRig> Processor::rig_to_carry() const {
+  std::lock_guard lock(rig_m_);
+  return rig_to_carry_;
 }
 
 void Processor::write_final_now() {
@@ -648,7 +686,9 @@ nlohmann::json Processor::status() const {
   nlohmann::json j = {{"photos", photos}, {"preview", preview_dir() + "/texture.png"}};
   {
     std::lock_guard rig_lock(rig_m_);  // after m_, as everywhere
-    nlohmann::json rig = {{"shots", own_shots_.size()}, {"fitted", bool(session_rig_)}};
+    nlohmann::json rig = {{"shots", own_shots_.size()},
+                          {"fitted", session_rig_ && !rig_carried_},
+                          {"carried", rig_carried_}};
     if (session_rig_) {
       rig["fitted_to"] = session_rig_->members.size();
       rig["founded_by_one_photo"] = session_rig_->lone_shot;

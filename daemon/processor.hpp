@@ -66,6 +66,11 @@ struct ProcessorOptions {
   // Once the photos registered alone found a rig (fit_session_rig), the
   // rest are placed by it; at the end every photo is, by the final rig.
   bool session_rig = true;
+  // The rig an earlier session measured (daemon/learned_rig.hpp): with
+  // session_rig, the photos are placed by it from the first, each also
+  // registered alone (in the background) for the shot it gives this
+  // session's own rig, which replaces it once the shots found one.
+  std::optional<SessionRig> carried_rig;
 };
 
 struct FinalOutputs {
@@ -95,6 +100,10 @@ class Processor {
 
   std::vector<PhotoProgress> photos() const;
   std::optional<FinalOutputs> final_outputs() const;
+  // The rig that placed the final texture's photos, for the next session
+  // to start from: once the final outputs are written, when it placed at
+  // least half the photos, each past its check.
+  std::optional<SessionRig> rig_to_carry() const;
   nlohmann::json status() const;
   // Where the preview files are: SESSION/preview/texture.png, coverage.png.
   std::string preview_dir() const { return dir_ + "/preview"; }
@@ -169,6 +178,9 @@ class Processor {
   std::optional<SessionRig> session_rig_;
   std::atomic<bool> rig_fitted_ = false;  // session_rig_ holds one; read under m_ without rig_m_
   int rig_version_ = 0;
+  // session_rig_ is o_.carried_rig still: no shots of this session fitted one.
+  bool rig_carried_ = false;
+  std::optional<SessionRig> rig_to_carry_;
   int shots_generation_ = 0;  // own_shots_ changes; a fit of an older set is dropped
   std::map<int, int> placed_with_;
   std::map<int, int> offered_to_;  // the rig version a failed photo was last offered to

@@ -61,7 +61,13 @@ void print_status(const json& s, bool photos) {
   if (s.contains("session_rig") && s["session_rig"].is_object()) {
     const json& r = s["session_rig"];
     std::cout << "session rig: ";
-    if (!r.value("fitted", false))
+    if (r.value("carried", false))
+      std::cout << "carried from an earlier session"
+                << (r.value("refined_on_edges", 0) > 0
+                        ? ", refined on " + std::to_string(r.value("refined_on_edges", 0)) +
+                              " photos' edges"
+                        : std::string());
+    else if (!r.value("fitted", false))
       std::cout << "none yet";
     else
       std::cout << "fitted to " << r.value("fitted_to", 0) << " photo(s)"

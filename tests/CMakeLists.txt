@@ -76,6 +76,7 @@ add_dependencies(serial_tests pty_shim)
 scanrig_test(daemon_tests LABEL unit
   SOURCES daemon/test_record_log.cpp daemon/test_session.cpp daemon/test_notify.cpp
           daemon/test_control.cpp daemon/test_processor.cpp daemon/test_head_track.cpp
+          daemon/test_learned_rig.cpp
   LIBS scanrig_daemon scanrig_sim)
 scanrig_test(config_tests LABEL unit
   SOURCES config/test_rig_config.cpp

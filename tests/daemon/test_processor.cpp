@@ -295,5 +295,81 @@ TEST(Processor, OnceAPhotoPassesTheRestArePlacedByTheSessionsRig) {
   fs::remove_all(dir);
 }
 
+// The rig an earlier session measured, as the daemon carries it to the
+// next (ProcessorOptions::carried_rig): the first photo is placed by it at
+// once, even one that fails alone (station 1003 photo 9, as above); a rig
+// that no longer fits the camera (turned 4 degrees: the camera remounted)
+// is refused by the photo's edges, and the photo is registered alone.
+TEST(Processor, ARigCarriedFromAnEarlierSessionPlacesThePhotosFromTheFirst) {
+  sim::StationOptions so;
+  so.seed = 1003;
+  so.photos = 12;
+  so.only_photos = {9};
+  const sim::Station st = sim::simulate_station(so);
+  // "Measured" on photo 3: its true camera taken back to the head, and the
+  // hundredths of a degree a fit is off by.
+  const TsaiCamera truth3 = from_opencv(st.shots[3].truth).camera;
+  SessionRig measured;
+  measured.lens = truth3;
+  measured.camera_from_head.linear() = truth3.R;
+  measured.camera_from_head.translation() = truth3.T;
+  measured.camera_from_head =
+      measured.camera_from_head * head_from_laser(st.shots[3].pan_deg).inverse();
+  measured.camera_from_head.linear() =
+      Eigen::AngleAxisd(0.03 * M_PI / 180, Eigen::Vector3d(1, 0, 1).normalized())
+          .toRotationMatrix() *
+      measured.camera_from_head.linear();
+  SessionRig remounted = measured;
+  remounted.camera_from_head.linear() =
+      Eigen::AngleAxisd(4 * M_PI / 180, Eigen::Vector3d::UnitY()).toRotationMatrix() *
+      remounted.camera_from_head.linear();
+
+  for (const bool right : {true, false}) {
+    SCOPED_TRACE(right ? "the rig as measured" : "the camera remounted since");
+    const fs::path dir =
+        fs::temp_directory_path() / ("processor-carried-" + std::to_string(::getpid()));
+    fs::remove_all(dir);
+    fs::create_directories(dir / "photos");
+    ProcessorOptions po;
+    po.carried_rig = right ? measured : remounted;
+    Processor proc(st.nominal, dir.string(), po);
+    proc.plan(st.nominal.plan.pan_deg);
+    for (int k = 0; k < 12; ++k)
+      if (k != 9) proc.photo_missed(k, "not in this test");
+    const std::string photo = (dir / "photos" / "9.png").string();
+    ASSERT_TRUE(cv::imwrite(photo, st.shots[9].image));
+    proc.photo_taken(9, st.shots[9].pan_deg, photo);
+    EXPECT_TRUE(proc.status()["session_rig"]["carried"].get<bool>());
+    EXPECT_FALSE(proc.status()["session_rig"]["fitted"].get<bool>());
+    for (int c = 0; c < st.scan.cols; ++c) proc.add_line(line_of(st.scan, c));
+    proc.scan_complete();
+    wait_idle(proc, 600s);
+    const PhotoProgress p = proc.photos()[9];
+    EXPECT_EQ(p.rig_checks, 1);
+    if (right) {
+      ASSERT_EQ(p.state, PhotoState::kRegistered) << p.note;
+      EXPECT_TRUE(p.by_rig);
+      EXPECT_GE(p.preview_latency_s, 0) << "in the preview";
+      ASSERT_TRUE(p.camera);
+      EXPECT_LT(sim::median_error_px(st.scan, st.shots[9].truth, *p.camera), 2.0);
+    } else {
+      EXPECT_EQ(p.state, PhotoState::kFailed);  // alone, as it does
+      EXPECT_FALSE(p.by_rig);
+    }
+    // Its registration alone (for the rig's shot, or because the rig was
+    // refused) fails: one untrusted shot fits no rig, and the carried one
+    // stands.
+    const auto rig = proc.status()["session_rig"];
+    EXPECT_EQ(rig["shots"], 1) << rig.dump();
+    EXPECT_TRUE(rig["carried"].get<bool>()) << rig.dump();
+    proc.write_final();
+    wait_idle(proc, 600s);
+    ASSERT_TRUE(proc.final_outputs() && proc.final_outputs()->ok);
+    // Only a rig that placed the photos goes on to the next session.
+    EXPECT_EQ(proc.rig_to_carry().has_value(), right);
+    fs::remove_all(dir);
+  }
+}
+
 }  // namespace
 }  // namespace scanrig

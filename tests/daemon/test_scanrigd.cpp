@@ -292,6 +292,36 @@ TEST_F(Rig, WholeScanTakesEveryPhotoAtItsAngleRegistersAndWritesTheModel) {
   EXPECT_EQ(s["result"]["registered"], registered);
   EXPECT_EQ(registered, 4) << "every photo, by itself or by the session's rig";
   EXPECT_EQ(s["session_rig"]["fitted"], true) << s["session_rig"].dump();
+  EXPECT_FALSE(s["session_rig"]["carried"].get<bool>()) << "the first session has none to carry";
+
+  // The rig it measured is kept for the next session, which places every
+  // photo by it from the first (each also registered alone, in the
+  // background, for this session's own rig).
+  const std::string kept = dir_ + "/sessions/rig.json";
+  ASSERT_TRUE(fs::exists(kept)) << slurp(dir_ + "/daemon.log");
+  EXPECT_NE(slurp(kept).find(fs::path(session).filename().string()), std::string::npos);
+  const json next = run_scan(4, 600s);
+  ASSERT_EQ(next["state"], "idle");
+  EXPECT_NE(next["session_dir"], session);
+  EXPECT_NE(slurp(dir_ + "/daemon.log").find("starting from the rig session"), std::string::npos);
+  auto next_scan = read_ptx_scan(next["session_dir"].get<std::string>() + "/scan.ptx");
+  ASSERT_TRUE(next_scan) << next_scan.error().message;
+  for (const json& p : next["photos"]) {
+    const int i = p["index"];
+    ASSERT_EQ(p["state"], "registered") << p.dump();
+    EXPECT_EQ(p["placed_by"], "session rig") << p.dump();
+    // The carried rig's check, at most once more by this session's own.
+    EXPECT_GE(p.value("rig_checks", 0), 1) << p.dump();
+    char name[32];
+    std::snprintf(name, sizeof name, "/photos/%02d.json", i);
+    const json meta = json::parse(slurp(next["session_dir"].get<std::string>() + name));
+    std::snprintf(name, sizeof name, "/truth/frame-%06u.json", meta["sequence"].get<uint32_t>());
+    auto truth = read_truth_json(dir_ + name);
+    ASSERT_TRUE(truth) << truth.error().message;
+    auto cam = read_camera_yml(p["registration"].get<std::string>() + "/camera.yml");
+    ASSERT_TRUE(cam) << cam.error().message;
+    EXPECT_LT(sim::median_error_px(*next_scan, *truth, cam->camera, 1), 2.0) << "photo " << i;
+  }
 }
 
 TEST_F(Rig, AScannerThatHangsUpMidScanIsReconnectedAndNoLineIsLost) {
