@@ -10,7 +10,9 @@
 // JSON.
 //
 // Usage: rig_bench [--line-rate HZ] [--photos K] [--seed N] [--json FILE] [--dir DIR]
-//                  [--trigger-delay-us US] [--sessions N]
+//                  [--trigger-delay-us US] [--sessions N] [--clock-ppm PPM]
+// --clock-ppm: how far the simulated instrument's timer runs from the
+// host's clock (default the simulated rig's: -40 ppm, a crystal's).
 // --sessions N: N whole scans one after the other on the same rig, each
 // session after the first starting from the rig the one before measured
 // (processing.carry_rig: docs/daemon.md); a table for each.
@@ -61,6 +63,7 @@ int main(int argc, char** argv) {
   std::string keep_dir;
   double trigger_delay_us = 2000;
   int sessions = 1;
+  double clock_ppm = scanrig::sim::RigSimOptions{}.faults.clock_ppm;
   // Each option takes a value; anything else (--help among them) prints the
   // usage instead of starting a two-minute run.
   for (int i = 1; i < argc; i += 2) {
@@ -77,12 +80,14 @@ int main(int argc, char** argv) {
       keep_dir = argv[i + 1];
     else if (has_value && !std::strcmp(argv[i], "--trigger-delay-us"))
       trigger_delay_us = std::atof(argv[i + 1]);
+    else if (has_value && !std::strcmp(argv[i], "--clock-ppm"))
+      clock_ppm = std::atof(argv[i + 1]);
     else if (has_value && !std::strcmp(argv[i], "--sessions"))
       sessions = std::max(1, std::atoi(argv[i + 1]));
     else {
       std::fprintf(stderr,
                    "usage: rig_bench [--line-rate HZ] [--photos K] [--seed N] [--json FILE] "
-                   "[--dir DIR] [--trigger-delay-us US] [--sessions N]\n");
+                   "[--dir DIR] [--trigger-delay-us US] [--sessions N] [--clock-ppm PPM]\n");
       return 2;
     }
   }
@@ -115,6 +120,7 @@ int main(int argc, char** argv) {
   ro.config = config;
   ro.seed = seed;
   ro.line_rate_hz = rate;
+  ro.faults.clock_ppm = clock_ppm;
   ro.truth_dir = (dir / "truth").string();  // each frame's true pan angle
   ro.threads = 1;  // the camera renders on one core, as a camera's own electronics would
   std::thread rig([&] { scanrig::sim::run_rig(ro, stop); });

@@ -3,11 +3,18 @@
 //
 // Each line gives the head's frame angle at the instrument's time of its
 // first point (the records' timer). The instrument's clock is put on the
-// host's by the smallest delay seen so far: a line's arrival, less the
-// time the link took to carry its bytes, less its timer. Lines that wait in
-// a buffer or behind a slow link only arrive later than that, so they do
-// not move the estimate, and a shot between two lines is placed by the
-// instrument's own times, not by when the lines happened to arrive.
+// host's by the smallest delays seen: a line's delay is its arrival, less
+// the time the link took to carry its bytes, less its timer. Lines that
+// wait in a buffer or behind a slow link only arrive later than the
+// smallest, so they do not move the estimate, and a shot between two lines
+// is placed by the instrument's own times, not by when the lines happened
+// to arrive. The two clocks also run at rates a few tens of ppm apart (the
+// instrument's crystal): the delays' floor is a line, not a constant — the
+// line below every delay that is closest to them all (the lower convex
+// hull's edge at their mean time; Moon, Skelly and Towsley, "Estimation
+// and removal of clock skew from network delay measurements", 1999).
+// With one constant, an instrument 40 ppm slow would be placed 3.7 ms late by
+// the end of a 92 s frame, and the head turns 3.6 deg/s.
 // An instrument whose timer does not advance from line to line is timed
 // by the lines' arrivals instead. The same mapping says when the head will
 // reach an angle (when_at): the daemon fires each shot then, before any
@@ -34,7 +41,9 @@ class HeadTrack {
 
   void clear() {
     lines_.clear();
-    offset_s_.reset();
+    floor_.clear();
+    sum_timer_s_ = 0;
+    delays_ = 0;
   }
 
   // A line's head angle (`angle_deg`, in the daemon's sweep).
@@ -51,8 +60,7 @@ class HeadTrack {
     if (!by_timer_) {
       lines_.emplace_back(sent_s, angle_deg);
     } else {
-      const double offset = sent_s - line.timer_s;
-      if (!offset_s_ || offset < *offset_s_) offset_s_ = offset;
+      add_delay(line.timer_s, sent_s - line.timer_s);
       lines_.emplace_back(line.timer_s, angle_deg);
     }
     if (lines_.size() > kKept) lines_.pop_front();
@@ -72,7 +80,7 @@ class HeadTrack {
   double angle_at(Clock::time_point t) const {
     if (lines_.empty()) return NAN;
     if (lines_.size() == 1) return lines_.back().second;
-    const double at = by_timer_ ? seconds(t) - offset_s_.value_or(0) : seconds(t);
+    const double at = track_time(t);
     size_t k = 1;
     while (k + 1 < lines_.size() && lines_[k].first < at) ++k;
     const auto& [t0, a0] = lines_[k - 1];
@@ -95,8 +103,7 @@ class HeadTrack {
   // between two lines and no later line changes it.
   bool reached(Clock::time_point t) const {
     if (lines_.empty()) return false;
-    const double at = by_timer_ ? seconds(t) - offset_s_.value_or(0) : seconds(t);
-    return lines_.back().first >= at;
+    return lines_.back().first >= track_time(t);
   }
 
   // When the head reaches `angle_deg`, on the host's clock: on from the
@@ -114,6 +121,9 @@ class HeadTrack {
   }
 
   bool timed_by_instrument() const { return by_timer_; }
+  // How much faster the host's clock runs than the instrument's (the
+  // delays' floor's slope; 0 until two lines).
+  double clock_skew() const { return clock_line().second; }
 
  private:
   static constexpr size_t kKept = 256;     // lines: seconds of a frame at any line rate
@@ -143,14 +153,61 @@ class HeadTrack {
   static double seconds(Clock::time_point t) {
     return std::chrono::duration<double>(t.time_since_epoch()).count();
   }
-  // A time of the lines' clock on the host's.
+  // A delay (host less instrument seconds) at an instrument time, into the
+  // floor's lower convex hull (times only grow between clears).
+  void add_delay(double timer_s, double delay_s) {
+    const auto below = [](const std::pair<double, double>& o, const std::pair<double, double>& a,
+                          double t, double d) {  // a on or above the segment from o to (t, d)
+      return (a.first - o.first) * (d - o.second) - (a.second - o.second) * (t - o.first) <= 0;
+    };
+    while (floor_.size() >= 2 && below(floor_[floor_.size() - 2], floor_.back(), timer_s, delay_s))
+      floor_.pop_back();
+    floor_.emplace_back(timer_s, delay_s);
+    if (floor_.size() > kFloorKept) floor_.pop_front();
+    sum_timer_s_ += timer_s;
+    ++delays_;
+  }
+  // The delays' floor as delay = a + b * instrument time: the hull's edge
+  // at the delays' mean time, or the smallest delay when that edge is
+  // steeper than a clock can be off (a link whose delay changed for good,
+  // not a clock).
+  std::pair<double, double> clock_line() const {
+    if (floor_.empty()) return {0.0, 0.0};
+    if (floor_.size() == 1) return {floor_[0].second, 0.0};
+    const double mean = sum_timer_s_ / double(delays_);
+    size_t k = 1;
+    while (k + 1 < floor_.size() && floor_[k].first < mean) ++k;
+    const auto& [t0, d0] = floor_[k - 1];
+    const auto& [t1, d1] = floor_[k];
+    const double b = (d1 - d0) / (t1 - t0);
+    if (std::abs(b) > kMaxSkew) {
+      double least = floor_[0].second;
+      for (const auto& p : floor_) least = std::min(least, p.second);
+      return {least, 0.0};
+    }
+    return {d0 - b * t0, b};
+  }
+  // A host time on the lines' clock, and back.
+  double track_time(Clock::time_point t) const {
+    if (!by_timer_) return seconds(t);
+    const auto [a, b] = clock_line();
+    return (seconds(t) - a) / (1 + b);
+  }
   Clock::time_point host_time(double track_s) const {
-    const double host = by_timer_ ? track_s + offset_s_.value_or(0) : track_s;
+    double host = track_s;
+    if (by_timer_) {
+      const auto [a, b] = clock_line();
+      host = a + (1 + b) * track_s;
+    }
     return Clock::time_point(
         std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(host)));
   }
+  static constexpr double kMaxSkew = 1e-3;       // 1000 ppm: no crystal is that far off
+  static constexpr size_t kFloorKept = 4096;     // hull vertices: a day of lines is a few hundred
   std::deque<std::pair<double, double>> lines_;  // time (the instrument's or the host's), angle
-  std::optional<double> offset_s_;               // the host's seconds less the instrument's
+  std::deque<std::pair<double, double>> floor_;  // the delays' lower hull: instrument s, delay s
+  double sum_timer_s_ = 0;
+  long delays_ = 0;
   bool by_timer_ = true;
 };
 

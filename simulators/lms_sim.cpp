@@ -383,7 +383,8 @@ bool LmsSimulator::session(const Link& link) {
     const auto line_time = pace.count() > 0 ? due : Clock::now();
     if (pace.count() <= 0) hold_head(line_ugon4(next));
     line_ticks[size_t(next)] = static_cast<uint32_t>(
-        std::llround(std::chrono::duration<double>(line_time - scan_start).count() * 1e5));
+        std::llround(std::chrono::duration<double>(line_time - scan_start).count() * 1e5 *
+                     (1 + o_.faults.clock_ppm * 1e-6)));
     if (!send_points(next, 0, scan_.rows, false, line_time)) return true;
     ++lines_sent_;
     ++next;

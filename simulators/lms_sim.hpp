@@ -25,6 +25,9 @@ struct LmsFaults {
   std::vector<int> drop_after_lines;     // hang up once after sending this many lines in all
   int stall_at_line = -1, stall_ms = 0;  // go quiet before this line
   int low_batt_at_line = -1;             // send mERROR:LOW_BATT before this line
+  // The instrument's timer runs this many parts per million fast (+) or
+  // slow (-) against the host's clock, as a crystal does (tens of ppm).
+  double clock_ppm = 0;
   uint32_t seed = 1;
 };
 

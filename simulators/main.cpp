@@ -98,6 +98,10 @@ int main(int argc, char** argv) {
   scanner->add_option("--stall-ms", lopt.faults.stall_ms, "for this long");
   scanner->add_option("--low-batt-at", lopt.faults.low_batt_at_line,
                       "send mERROR:LOW_BATT before this line");
+  scanner
+      ->add_option("--clock-ppm", lopt.faults.clock_ppm,
+                   "the instrument's timer runs this many ppm fast (+) or slow (-)")
+      ->check(CLI::Range(-1000.0, 1000.0));
 
   auto* rig = app.add_subcommand(
       "rig",
@@ -119,6 +123,10 @@ int main(int argc, char** argv) {
   rig->add_option("--stall-at", ropt.faults.stall_at_line,
                   "the scanner goes quiet before this line");
   rig->add_option("--stall-ms", ropt.faults.stall_ms, "for this long");
+  rig->add_option("--clock-ppm", ropt.faults.clock_ppm,
+                  "the scanner's timer runs this many ppm fast (+) or slow (-) against the host's")
+      ->check(CLI::Range(-1000.0, 1000.0))
+      ->capture_default_str();
   rig->add_option("--garbage", ropt.faults.garbage_per_byte, "random bytes per byte sent")
       ->check(CLI::Range(0.0, 0.5));
   rig->add_option("--camera-quiet-after", ropt.camera_quiet_after,

@@ -22,7 +22,14 @@ struct RigSimOptions {
   uint32_t seed = 1;
   SceneKind scene = SceneKind::kLaboratory;
   double line_rate_hz = 20;  // the instrument's frame scan: one line per column
-  LmsFaults faults;
+  // The instrument's clock is a crystal's, not the host's: its timer runs
+  // 40 ppm slow unless told otherwise (slow is the side a smallest delay
+  // cannot follow: the offset grows).
+  LmsFaults faults = [] {
+    LmsFaults f;
+    f.clock_ppm = -40;
+    return f;
+  }();
   int camera_quiet_after = -1;  // frames the camera makes before it stops answering (-1: never)
   // Ground truth: texture.png, scan.ptx, and per frame frame-SEQ.json (the
   // camera) and a line of frames.jsonl (sequence, pan angle).

@@ -126,5 +126,42 @@ TEST(HeadTrack, ARestartedTimerStartsTheTrackAfresh) {
   EXPECT_TRUE(std::isnan(HeadTrack().angle_at(at(1))));
 }
 
+// The instrument's crystal 200 ppm slow, then fast, against the host's
+// clock, over a 90 s frame whose lines each wait 1-40 ms on the way (most
+// a few ms, one in ten long): the shots' angles by the delays' floor
+// hold to the floor's millisecond (taken for no delay, as in the tests
+// above) and half a millisecond more at the end of the frame, where one
+// constant offset would be 18 ms off.
+TEST(HeadTrack, AnInstrumentClockThatRunsSlowOrFastIsFollowed) {
+  for (const double ppm : {-200.0, 200.0}) {
+    SCOPED_TRACE(ppm);
+    HeadTrack h;
+    uint32_t g = 12345;
+    auto uniform = [&] {  // the same sequence on every platform
+      g = g * 1664525u + 1013904223u;
+      return (g >> 8) / double(1 << 24);
+    };
+    const double rate = 1 + ppm * 1e-6;  // instrument seconds per host second
+    const int lines = 1800;
+    for (int k = 0; k < lines; ++k) {
+      const double timer = 0.05 * k;
+      const double host_line = kHostStart + timer / rate;
+      const double u = uniform();
+      const double delay = 0.001 + (u < 0.1 ? 0.039 * uniform() : 0.004 * uniform());
+      h.add(line(timer, host_line + delay), true_angle(host_line));
+    }
+    EXPECT_NEAR(h.clock_skew(), -ppm * 1e-6, 20e-6);
+    // Between the last lines, and seconds before.
+    const double last = kHostStart + 0.05 * (lines - 1) / rate;
+    for (const double shot : {last - 0.026, last - 0.51, last - 10.013})
+      EXPECT_NEAR(h.angle_at(at(shot)), true_angle(shot), kRate * 0.0015) << shot;
+    // And when the head gets to an angle, on the host's clock.
+    const double angle = true_angle(last) + 0.1;
+    const auto when = h.when_at(angle);
+    ASSERT_TRUE(when);
+    EXPECT_NEAR(std::chrono::duration<double>(*when - at(last)).count(), 0.1 / kRate, 0.0015);
+  }
+}
+
 }  // namespace
 }  // namespace scanrig
