@@ -8,6 +8,7 @@ add_library(scanrig_core
   rescale.cpp
   registration.cpp
   session_rig.cpp
+  atomic_file.cpp
   ptx.cpp
   mesh.cpp
   texture.cpp

@@ -3,7 +3,7 @@
 # notify: systemd's readiness, status and watchdog; control: the JSON-lines
 # control socket.
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
-add_library(scanrig_daemon record_log.cpp session.cpp notify.cpp control.cpp processor.cpp learned_rig.cpp
+add_library(scanrig_daemon record_log.cpp session.cpp notify.cpp control.cpp processor.cpp
   daemon.cpp)
 target_include_directories(scanrig_daemon PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(scanrig_daemon PUBLIC scanrig_core scanrig_config scanrig_drivers

@@ -16,7 +16,6 @@
 #include "config/rig_config.hpp"
 #include "daemon/control.hpp"
 #include "daemon/head_track.hpp"
-#include "daemon/learned_rig.hpp"
 #include "daemon/notify.hpp"
 #include "daemon/processor.hpp"
 #include "daemon/session.hpp"
@@ -26,6 +25,7 @@
 #include "drivers/scanner.hpp"
 #include "drivers/transport.hpp"
 #include "drivers/v4l2/camera.hpp"
+#include "tools/learned_rig.hpp"
 
 namespace scanrig {
 
@@ -436,19 +436,26 @@ class DaemonImpl final : public Daemon {
     po.margin_deg = cfg_.processing.margin_deg;
     po.session_rig = cfg_.processing.session_rig;
     if (po.session_rig && cfg_.processing.carry_rig) {
-      // The rig the last finished session measured; a file that is not one
-      // is reported and left for a person to look at, not used.
+      // The rig the last finished session measured, kept in the session as
+      // it started with it (a resumed session goes on with that one, and
+      // `scanrig process` reprocesses the session with it); a file that is
+      // not one is reported and left for a person to look at, not used.
       std::string why;
-      const std::string path = learned_rig_path(cfg_.storage.path);
-      auto learned = load_learned_rig(path, session_->rig(), &why);
-      if (!learned)
+      const std::string own = carried_rig_path(info.dir);
+      const bool resumed = fs::exists(own);
+      auto learned = load_learned_rig(resumed ? own : learned_rig_path(cfg_.storage.path),
+                                      session_->rig(), &why);
+      if (!learned) {
         spdlog::warn("session {}: not carrying a rig: {}", info.id, learned.error().message);
-      else if (!*learned)
+      } else if (!*learned) {
         spdlog::info("session {}: not carrying a rig: {}", info.id, why);
-      else {
+      } else {
         spdlog::info("session {}: starting from the rig session {} measured ({} photos registered)",
                      info.id, (*learned)->session, (*learned)->photos);
         po.carried_rig = (*learned)->rig;
+        if (!resumed)
+          if (auto w = save_learned_rig(own, **learned, session_->rig()); !w)
+            spdlog::warn("session {}: {}", info.id, w.error().message);
       }
     }
     po.workers = cfg_.control.threads > 0

@@ -66,7 +66,7 @@ struct ProcessorOptions {
   // Once the photos registered alone found a rig (fit_session_rig), the
   // rest are placed by it; at the end every photo is, by the final rig.
   bool session_rig = true;
-  // The rig an earlier session measured (daemon/learned_rig.hpp): with
+  // The rig an earlier session measured (tools/learned_rig.hpp): with
   // session_rig, the photos are placed by it from the first, each also
   // registered alone (in the background) for the shot it gives this
   // session's own rig, which replaces it once the shots found one.

@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "config/rig_config.hpp"
+#include "core/atomic_file.hpp"
 #include "core/error.hpp"
 #include "core/scan.hpp"
 #include "daemon/record_log.hpp"
@@ -90,10 +91,6 @@ class Session {
   std::map<uint32_t, ScanLine> lines_;
   LogRecovery recovery_;
 };
-
-// Writes `text` to `path` so that a reader sees the old file or the new one,
-// never half of one: a temporary beside it, synced, then renamed over it.
-Result<void> replace_file(const std::string& path, const std::string& text);
 
 // Sessions under `root`, oldest first; unreadable ones are skipped with their
 // reason in `problems`.

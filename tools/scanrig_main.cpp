@@ -76,6 +76,10 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   proc->add_flag("!--no-session", pa.session,
                  "keep each photo's own registration (no rig fitted to the session's photos)");
+  proc->add_option("--rig", pa.rig_file,
+                   "a rig measured before (scanrigd's STORAGE/rig.json), placing the photos "
+                   "unless they agree on one; by default the station's carried_rig.json if it has "
+                   "one; none: not that either");
 
   if (const auto code = scanrig::parse_command_line(app, argc, argv)) return *code;
   if (*tex) return scanrig::run_texture(ta, std::cout, std::cerr);

@@ -21,6 +21,7 @@
 #include "core/parallel.hpp"
 #include "core/photo.hpp"
 #include "core/ptx.hpp"
+#include "tools/learned_rig.hpp"
 #include "tools/register.hpp"
 
 namespace scanrig {
@@ -222,6 +223,18 @@ int run_process(const ProcessArgs& a, std::ostream& out, std::ostream& err) {
   if (ec) return bad((dir / "photos").string() + ": " + ec.message());
   if (photos.empty()) return bad((dir / "photos").string() + ": no photo");
   std::sort(photos.begin(), photos.end());
+  // A rig measured before (a session's carried_rig.json, or --rig): it
+  // places the photos unless the photos themselves agree on a rig, as in
+  // the daemon (docs/daemon.md, "The rig carried from session to session").
+  std::optional<LearnedRig> carried;
+  const std::string rig_file = a.rig_file.empty() ? carried_rig_path(a.station) : a.rig_file;
+  if (a.session && a.rig_file != "none" && (!a.rig_file.empty() || fs::exists(rig_file))) {
+    std::string why;
+    auto learned = load_learned_rig(rig_file, *rig, &why);
+    if (!learned) return bad(learned.error().message);
+    if (!*learned) return bad(why);
+    carried = std::move(**learned);
+  }
 
   // Registration, photo by photo, on a few workers.
   const int n = static_cast<int>(photos.size());
@@ -273,11 +286,17 @@ int run_process(const ProcessArgs& a, std::ostream& out, std::ostream& err) {
   // the photos that registered, then every photo with a pan angle placed by
   // it where it agrees with the photo; then each photo's outputs.
   std::optional<SessionRig> session;
+  bool from_carried = false;
   std::vector<std::optional<Photo>> images(n);  // read for the refinement, kept for the pass
   if (a.session) {
     std::vector<const RegistrationReport*> ptrs;
     for (const auto& r : reps) ptrs.push_back(r ? &*r : nullptr);
     session = fit_session_rig(scan, pans, ptrs);
+    // One photo's camera does not replace a rig measured on a session.
+    if (carried && (!session || session->lone_shot)) {
+      session = carried->rig;
+      from_carried = true;
+    }
     if (session) {  // then refined on every photo's edges at once
       std::vector<RigPhoto> rig_photos;
       for (int i = 0; i < n; ++i) {
@@ -330,6 +349,13 @@ int run_process(const ProcessArgs& a, std::ostream& out, std::ostream& err) {
                 ? std::string("no photo registered alone")
                 : std::to_string(own_passed) + " photos registered alone, too few of them agreeing")
         << ")\n";
+  else if (from_carried)
+    out << "session rig: carried from " << rig_file << " (measured in session " << carried->session
+        << "; " << own_passed << " photo(s) registered alone)"
+        << (session->edge_photos > 0
+                ? ", refined on " + std::to_string(session->edge_photos) + " photos' edges"
+                : std::string(", not refined on the edges"))
+        << "; " << placed << " photo(s) placed by it (" << rescued << " that failed alone)\n";
   else
     out << "session rig: fitted to " << session->members.size() << " photo(s) (" << own_passed
         << " registered alone)"

@@ -28,6 +28,9 @@ struct ProcessArgs {
   // Place the photos by the rig fitted to the session's registered photos
   // (core/session_rig.hpp); off: each photo's own registration stands.
   bool session = true;
+  // A rig measured before (tools/learned_rig.hpp): empty, the station's
+  // carried_rig.json when it has one; "none": not even that.
+  std::string rig_file;
 };
 
 // What the texture outputs hold, for the report and the summary.

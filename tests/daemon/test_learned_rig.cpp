@@ -8,7 +8,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 
-#include "daemon/learned_rig.hpp"
+#include "tools/learned_rig.hpp"
 
 namespace scanrig {
 namespace {

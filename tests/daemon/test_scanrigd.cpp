@@ -304,6 +304,10 @@ TEST_F(Rig, WholeScanTakesEveryPhotoAtItsAngleRegistersAndWritesTheModel) {
   ASSERT_EQ(next["state"], "idle");
   EXPECT_NE(next["session_dir"], session);
   EXPECT_NE(slurp(dir_ + "/daemon.log").find("starting from the rig session"), std::string::npos);
+  // The session keeps the rig it started from: `scanrig process` places
+  // its photos by it too.
+  EXPECT_TRUE(fs::exists(next["session_dir"].get<std::string>() + "/carried_rig.json"));
+  EXPECT_FALSE(fs::exists(session + "/carried_rig.json"));
   auto next_scan = read_ptx_scan(next["session_dir"].get<std::string>() + "/scan.ptx");
   ASSERT_TRUE(next_scan) << next_scan.error().message;
   for (const json& p : next["photos"]) {

@@ -10,11 +10,15 @@
 #include <filesystem>
 #include <fstream>
 #include <iterator>
+#include <nlohmann/json.hpp>
 #include <string>
 
 #include "core/camera.hpp"
 #include "core/camera_io.hpp"
 #include "core/ptx.hpp"
+#include "core/session_rig.hpp"
+#include "simulators/station.hpp"
+#include "tools/learned_rig.hpp"
 
 namespace {
 
@@ -384,6 +388,78 @@ TEST(CliProcess, RegistersEveryPhotoThenTexturesTheStation) {
   r = run(std::string(SCANRIG_BIN) + " process " + st + " -o " + dir + "/bad --threads -4");
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.out.find("--threads"), std::string::npos) << r.out;
+}
+
+// A rig measured before (scanrigd's STORAGE/rig.json, a session's
+// carried_rig.json): `scanrig process --rig` places the photos by it; a
+// file that is not one, or one measured under another rig.toml, is bad
+// input. (Station 1000's photo 1, which passes alone: one photo's camera
+// does not replace a measured rig.)
+TEST(CliProcess, PlacesThePhotosByARigMeasuredBefore) {
+  namespace fs = std::filesystem;
+  const std::string dir = kTexDir + "_process_rig";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  std::string why;
+  const std::string st = shared_station(&why);
+  ASSERT_FALSE(st.empty()) << why;
+  auto rig = scanrig::load_rig_config(st + "/rig.toml");
+  ASSERT_TRUE(rig) << rig.error().message;
+  auto truth = scanrig::read_truth_json(st + "/truth/01.json");
+  ASSERT_TRUE(truth) << truth.error().message;
+  const double pan = nlohmann::json::parse(slurp(st + "/photos/01.json"))["pan_deg"];
+  // The true camera taken back to the head, a few hundredths of a degree off.
+  scanrig::LearnedRig learned;
+  learned.session = "20261224T120000Z";
+  learned.photos = 12;
+  const scanrig::TsaiCamera cam = scanrig::from_opencv(*truth).camera;
+  learned.rig.lens = cam;
+  learned.rig.camera_from_head.linear() =
+      Eigen::AngleAxisd(0.03 * M_PI / 180, Eigen::Vector3d(0, 1, 1).normalized())
+          .toRotationMatrix() *
+      cam.R;
+  learned.rig.camera_from_head.translation() = cam.T;
+  learned.rig.camera_from_head =
+      learned.rig.camera_from_head * scanrig::head_from_laser(pan).inverse();
+  ASSERT_TRUE(scanrig::save_learned_rig(dir + "/rig.json", learned, *rig));
+
+  const std::string process = std::string(SCANRIG_BIN) + " process " + st;
+  Result r = run(process + " -o " + dir + "/out --rig " + dir + "/rig.json");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("session rig: carried from " + dir +
+                       "/rig.json (measured in session 20261224T120000Z; 1 photo(s) registered "
+                       "alone)"),
+            std::string::npos)
+      << r.out;
+  EXPECT_NE(r.out.find("1 photo(s) placed by it"), std::string::npos) << r.out;
+  auto placed = scanrig::read_camera_yml(dir + "/out/registration/01/camera.yml");
+  ASSERT_TRUE(placed) << placed.error().message;
+  auto scan = scanrig::read_ptx_scan(st + "/scan.ptx");
+  ASSERT_TRUE(scan);
+  EXPECT_LT(scanrig::sim::median_error_px(*scan, *truth, placed->camera), 1.0);
+
+  // Bad input, before any photo is registered: exit 2, naming it.
+  std::ofstream(dir + "/broken.json") << "{\"format\": \"scanrig learned rig\", \"version\": 1}";
+  r = run(process + " -o " + dir + "/bad --rig " + dir + "/broken.json");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find(dir + "/broken.json: no \"measured_under\""), std::string::npos) << r.out;
+  std::ofstream(dir + "/broken.json")
+      << slurp(dir + "/rig.json")
+             .replace(slurp(dir + "/rig.json").find("camera_from_head"), 16, "camera_to_head");
+  r = run(process + " -o " + dir + "/bad --rig " + dir + "/broken.json");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find(dir + "/broken.json: camera_from_head needs"), std::string::npos) << r.out;
+  scanrig::RigConfig other = *rig;
+  other.camera.focal_px += 100;
+  ASSERT_TRUE(scanrig::save_learned_rig(dir + "/other.json", learned, other));
+  r = run(process + " -o " + dir + "/bad --rig " + dir + "/other.json");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("measured under another configuration: camera.focal_px"), std::string::npos)
+      << r.out;
+  r = run(process + " -o " + dir + "/bad --rig " + dir + "/nowhere.json");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("nowhere.json"), std::string::npos) << r.out;
+  fs::remove_all(dir);
 }
 
 }  // namespace

@@ -26,8 +26,11 @@ struct LearnedRig {
   int photos = 0;       // photos registered in it
 };
 
-// Where a storage path keeps it.
+// Where a storage path keeps it, and where a session (a station dataset)
+// keeps the one it started from: `scanrig process` places the photos by it
+// too.
 std::string learned_rig_path(const std::string& storage);
+std::string carried_rig_path(const std::string& session_dir);
 
 // nullopt when there is no file or it was measured under another
 // configuration (*why says which); an error when the file is not one.

@@ -1,4 +1,4 @@
-#include "daemon/learned_rig.hpp"
+#include "tools/learned_rig.hpp"
 
 #include <cmath>
 #include <filesystem>
@@ -6,7 +6,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
-#include "daemon/session.hpp"
+#include "core/atomic_file.hpp"
 
 namespace scanrig {
 namespace {
@@ -57,6 +57,9 @@ Result<double> number(const json& j, const char* key, const std::string& where) 
 }  // namespace
 
 std::string learned_rig_path(const std::string& storage) { return storage + "/rig.json"; }
+std::string carried_rig_path(const std::string& session_dir) {
+  return session_dir + "/carried_rig.json";
+}
 
 Result<std::optional<LearnedRig>> load_learned_rig(const std::string& path, const RigConfig& config,
                                                    std::string* why) {
@@ -76,8 +79,10 @@ Result<std::optional<LearnedRig>> load_learned_rig(const std::string& path, cons
   if (j.value("version", 0) != kVersion)
     return fail(ErrorCode::kInvalidInput, path + ": version " + j.value("version", json()).dump() +
                                               ", this daemon reads " + std::to_string(kVersion));
-  if (const std::string d = difference(j.value("measured_under", json::object()), config);
-      !d.empty()) {
+  if (!j.contains("measured_under") || !j["measured_under"].is_object())
+    return fail(ErrorCode::kInvalidInput,
+                path + ": no \"measured_under\" (the camera and mount it was measured with)");
+  if (const std::string d = difference(j["measured_under"], config); !d.empty()) {
     if (why) *why = path + " was measured under another configuration: " + d;
     return std::nullopt;
   }
