@@ -73,12 +73,15 @@ Result<std::optional<LearnedRig>> load_learned_rig(const std::string& path, cons
   std::stringstream text;
   text << in.rdbuf();
   const json j = json::parse(text.str(), nullptr, false);
-  if (!j.is_object() || j.value("format", "") != kFormat)
+  // (json::value throws on a value of another type: every key is looked at first.)
+  const auto is = [&](const char* key, auto test) { return j.contains(key) && (j[key].*test)(); };
+  if (!j.is_object() || !is("format", &json::is_string) || j["format"] != kFormat)
     return fail(ErrorCode::kInvalidInput,
                 path + ": not a learned rig (no \"format\": \"" + std::string(kFormat) + "\")");
-  if (j.value("version", 0) != kVersion)
-    return fail(ErrorCode::kInvalidInput, path + ": version " + j.value("version", json()).dump() +
-                                              ", this daemon reads " + std::to_string(kVersion));
+  if (!is("version", &json::is_number_integer) || j["version"] != kVersion)
+    return fail(ErrorCode::kInvalidInput,
+                path + ": version " + (j.contains("version") ? j["version"].dump() : "missing") +
+                    ", this daemon reads " + std::to_string(kVersion));
   if (!j.contains("measured_under") || !j["measured_under"].is_object())
     return fail(ErrorCode::kInvalidInput,
                 path + ": no \"measured_under\" (the camera and mount it was measured with)");
@@ -87,9 +90,9 @@ Result<std::optional<LearnedRig>> load_learned_rig(const std::string& path, cons
     return std::nullopt;
   }
   LearnedRig out;
-  out.session = j.value("session", "");
-  out.photos = j.value("photos", 0);
-  const json& h = j.value("camera_from_head", json::object());
+  if (is("session", &json::is_string)) out.session = j["session"];
+  if (is("photos", &json::is_number_integer)) out.photos = j["photos"];
+  const json h = is("camera_from_head", &json::is_object) ? j["camera_from_head"] : json::object();
   if (!h.contains("rotation") || !h["rotation"].is_array() || h["rotation"].size() != 9 ||
       !h.contains("translation_m") || !h["translation_m"].is_array() ||
       h["translation_m"].size() != 3)
@@ -118,7 +121,7 @@ Result<std::optional<LearnedRig>> load_learned_rig(const std::string& path, cons
                                               std::to_string(t.norm()) + " m from the head");
   out.rig.camera_from_head.linear() = R;
   out.rig.camera_from_head.translation() = t;
-  const json& l = j.value("lens", json::object());
+  const json l = is("lens", &json::is_object) ? j["lens"] : json::object();
   const std::string lw = path + ": lens";
   TsaiCamera& lens = out.rig.lens;
   auto f = number(l, "f", lw);

@@ -116,6 +116,18 @@ TEST_F(LearnedRigFile, AFileThatIsNotOneIsAnErrorNamingWhatIsWrong) {
   };
   EXPECT_NE(error_of(with("\"version\": 1", "\"version\": 7")).find("version 7"),
             std::string::npos);
+  // Values of another type: errors, not exceptions.
+  EXPECT_NE(error_of(with("\"version\": 1", "\"version\": \"1\"")).find("version \"1\""),
+            std::string::npos);
+  EXPECT_NE(error_of(with("\"format\": \"scanrig learned rig\"", "\"format\": 7"))
+                .find("not a learned rig"),
+            std::string::npos);
+  EXPECT_NE(error_of(with("\"lens\": {", "\"lens\": 3, \"x\": {")).find("lens: key 'f'"),
+            std::string::npos);
+  write(with("\"photos\": 11", "\"photos\": \"eleven\""));
+  auto odd = load_learned_rig(path_, config_);
+  ASSERT_TRUE(odd && *odd) << "the count is for people; a rig without it is one";
+  EXPECT_EQ((*odd)->photos, 0);
   EXPECT_NE(error_of(with("\"f\": 1431.25", "\"f\": \"wide\"")).find("lens: key 'f'"),
             std::string::npos);
   EXPECT_NE(error_of(with("\"f\": 1431.25", "\"f\": 14312.5")).find("is not one of a 1536 x 1024"),
