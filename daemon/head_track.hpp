@@ -203,7 +203,7 @@ class HeadTrack {
         std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(host)));
   }
   static constexpr double kMaxSkew = 1e-3;       // 1000 ppm: no crystal is that far off
-  static constexpr size_t kFloorKept = 4096;     // hull vertices: a day of lines is a few hundred
+  static constexpr size_t kFloorKept = 4096;     // hull vertices kept, for a scan of any length
   std::deque<std::pair<double, double>> lines_;  // time (the instrument's or the host's), angle
   std::deque<std::pair<double, double>> floor_;  // the delays' lower hull: instrument s, delay s
   double sum_timer_s_ = 0;
