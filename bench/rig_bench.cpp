@@ -53,6 +53,11 @@ double pct(std::vector<double> v, double q) {
   return v[size_t(q * double(v.size() - 1) + 0.5)];
 }
 
+// The largest (-1 for none).
+double most(const std::vector<double>& v) {
+  return v.empty() ? -1 : *std::max_element(v.begin(), v.end());
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -254,21 +259,16 @@ int main(int argc, char** argv) {
         "registered %d of %zu; register s median %.2f; preview s median %.2f; preview latency s "
         "median %.2f, max %.2f (target 1.5); result %.1f s after the scan ended\n",
         registered, s["photos"].size(), pct(reg, 0.5), pct(preview, 0.5), pct(latency, 0.5),
-        latency.empty() ? -1 : *std::max_element(latency.begin(), latency.end()), total_s - scan_s);
+        most(latency), total_s - scan_s);
     std::printf("camera against the truth px median %.2f, max %.2f; under 2 px %zd of %zu\n",
-                pct(truth_err, 0.5),
-                truth_err.empty() ? -1 : *std::max_element(truth_err.begin(), truth_err.end()),
+                pct(truth_err, 0.5), most(truth_err),
                 std::count_if(truth_err.begin(), truth_err.end(), [](double e) { return e < 2; }),
                 truth_err.size());
     std::printf(
         "shot angle error deg (recorded against true, |.|) median %.4f, max %.4f over %zu\n",
-        pct(shot_err, 0.5),
-        shot_err.empty() ? -1 : *std::max_element(shot_err.begin(), shot_err.end()),
-        shot_err.size());
+        pct(shot_err, 0.5), most(shot_err), shot_err.size());
     std::printf("shot from its planned angle deg (|.|) median %.4f, max %.4f over %zu\n",
-                pct(off_plan, 0.5),
-                off_plan.empty() ? -1 : *std::max_element(off_plan.begin(), off_plan.end()),
-                off_plan.size());
+                pct(off_plan, 0.5), most(off_plan), off_plan.size());
     const json& rig_status = s.value("session_rig", json::object());
     std::printf("session rig: %s\n", rig_status.dump().c_str());
     runs.push_back(json{{"line_rate_hz", rate},

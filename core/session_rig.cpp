@@ -42,8 +42,7 @@ double discrepancy(const TsaiCamera& a, const TsaiCamera& b,
 
 // Shot j's camera carried to shot i's pan angle (j's lens, j's mount).
 TsaiCamera carried(const HeadShot& j, double pan_deg) {
-  const Eigen::Isometry3d from_head = pose_of(j.camera) * head_from_laser(j.pan_deg).inverse();
-  return with_pose(j.camera, from_head * head_from_laser(pan_deg));
+  return predict_camera(rig_of_camera(j.camera, j.pan_deg), pan_deg);
 }
 
 // The rig moved by x: a rotation vector before its rotation, a change of
@@ -102,11 +101,8 @@ namespace {
 // once: least squares over the pixel distances between the rig's
 // projections of each member's points and the member's own camera's.
 SessionRig fit_to(std::span<const HeadShot> shots, const std::vector<int>& members, int seed) {
-  const TsaiCamera& start = shots[size_t(seed)].camera;
-  SessionRig seed_rig;
-  seed_rig.camera_from_head =
-      pose_of(start) * head_from_laser(shots[size_t(seed)].pan_deg).inverse();
-  seed_rig.lens = start;
+  const SessionRig seed_rig =
+      rig_of_camera(shots[size_t(seed)].camera, shots[size_t(seed)].pan_deg);
   std::vector<std::vector<Eigen::Vector2d>> target;
   int m = 0;
   for (int i : members) {
@@ -393,6 +389,13 @@ SessionRig refine_rig_on_edges(const Scan& scan, std::span<const RigPhoto> photo
 
 TsaiCamera predict_camera(const SessionRig& rig, double pan_deg) {
   return with_pose(rig.lens, rig.camera_from_head * head_from_laser(pan_deg));
+}
+
+SessionRig rig_of_camera(const TsaiCamera& camera, double pan_deg) {
+  SessionRig rig;
+  rig.camera_from_head = pose_of(camera) * head_from_laser(pan_deg).inverse();
+  rig.lens = camera;
+  return rig;
 }
 
 }  // namespace scanrig

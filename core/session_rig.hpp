@@ -108,6 +108,9 @@ SessionRig refine_rig_on_edges(const Scan& scan, std::span<const RigPhoto> photo
 
 // The camera the rig has at a pan angle.
 TsaiCamera predict_camera(const SessionRig& rig, double pan_deg);
+// And back: the rig one camera at a pan angle gives (its pose taken back to
+// the head, its lens).
+SessionRig rig_of_camera(const TsaiCamera& camera, double pan_deg);
 
 // A session's photos as registered one by one: the rig fitted to those with
 // a camera and a pan angle, those that passed their gate trusted. Its

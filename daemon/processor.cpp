@@ -7,6 +7,7 @@
 
 #include "core/photo.hpp"
 #include "daemon/session.hpp"
+#include "tools/learned_rig.hpp"
 #include "tools/register.hpp"
 #include "tools/texture.hpp"
 
@@ -471,11 +472,9 @@ bool Processor::learn_from(int index, int attempt, const Scan& scan,
   {
     std::lock_guard lock(rig_m_);
     if (generation != shots_generation_) return false;  // a later photo's fit has more to go on
-    // A rig carried from an earlier session was fitted to a whole session
-    // and refined on its edges: one photo's camera does not replace it,
-    // photos that agree with each other do (a camera remounted since: the
-    // carried rig's checks refuse the photos, which then register alone).
-    if (fitted && rig_carried_ && fitted->lone_shot) fitted.reset();
+    // (A camera remounted since: the carried rig's checks refuse the
+    // photos, which then register alone and agree on the session's own.)
+    if (fitted && rig_carried_ && !replaces_measured_rig(*fitted)) fitted.reset();
     if (!fitted && (!session_rig_ || rig_carried_)) return false;  // a carried rig stands till then
     rig_carried_ = false;
     session_rig_ = std::move(fitted);
@@ -580,11 +579,7 @@ void Processor::place_by_final_rig(const Scan& scan) {
     const PhotoProgress& q = photos_[size_t(s.progress.index)];
     by_rig += q.state == PhotoState::kRegistered && q.by_rig && placed_with_[q.index] == version;
   }
-  if (!settled.empty() && 2 * by_rig >= int(settled.size())) {
-    rig_to_carry_ = rig;
-    rig_to_carry_->members.clear();
-    rig_to_carry_->residual_px.clear();
-  }
+  if (!settled.empty() && 2 * by_rig >= int(settled.size())) rig_to_carry_ = rig;
 }
 
 std::optional<SessionRig> Processor::rig_to_carry() const {

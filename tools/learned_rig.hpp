@@ -26,6 +26,12 @@ struct LearnedRig {
   int photos = 0;       // photos registered in it
 };
 
+// Whether a rig fitted to this session's photos replaces the one measured
+// before: photos that agree on it do, one photo's camera (a lone trusted
+// shot) does not — against a rig fitted to a whole session and refined on
+// its edges. The daemon's and `scanrig process`'s rule alike.
+inline bool replaces_measured_rig(const SessionRig& fitted) { return !fitted.lone_shot; }
+
 // Where a storage path keeps it, and where a session (a station dataset)
 // keeps the one it started from: `scanrig process` places the photos by it
 // too.

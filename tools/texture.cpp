@@ -292,8 +292,7 @@ int run_process(const ProcessArgs& a, std::ostream& out, std::ostream& err) {
     std::vector<const RegistrationReport*> ptrs;
     for (const auto& r : reps) ptrs.push_back(r ? &*r : nullptr);
     session = fit_session_rig(scan, pans, ptrs);
-    // One photo's camera does not replace a rig measured on a session.
-    if (carried && (!session || session->lone_shot)) {
+    if (carried && (!session || !replaces_measured_rig(*session))) {
       session = carried->rig;
       from_carried = true;
     }

@@ -368,12 +368,7 @@ TEST(SessionRig, RefinedOnThePhotosEdgesTheRigLandsCloserToTheTruth) {
   o.only_photos = {1, 2, 5, 8};
   const sim::Station st = sim::simulate_station(o);
   const TsaiCamera truth1 = from_opencv(st.shots[1].truth).camera;
-  SessionRig off;
-  off.lens = truth1;
-  off.camera_from_head = Eigen::Isometry3d::Identity();
-  off.camera_from_head.linear() = truth1.R;
-  off.camera_from_head.translation() = truth1.T;
-  off.camera_from_head = off.camera_from_head * head_from_laser(st.shots[1].pan_deg).inverse();
+  SessionRig off = rig_of_camera(truth1, st.shots[1].pan_deg);
   // 3-4 px: the rig turned by 0.05 degrees, its principal point 3 px aside.
   off.camera_from_head.linear() =
       Eigen::AngleAxisd(0.05 * kDeg, Eigen::Vector3d(1, 1, 0).normalized()).toRotationMatrix() *

@@ -309,12 +309,7 @@ TEST(Processor, ARigCarriedFromAnEarlierSessionPlacesThePhotosFromTheFirst) {
   // "Measured" on photo 3: its true camera taken back to the head, and the
   // hundredths of a degree a fit is off by.
   const TsaiCamera truth3 = from_opencv(st.shots[3].truth).camera;
-  SessionRig measured;
-  measured.lens = truth3;
-  measured.camera_from_head.linear() = truth3.R;
-  measured.camera_from_head.translation() = truth3.T;
-  measured.camera_from_head =
-      measured.camera_from_head * head_from_laser(st.shots[3].pan_deg).inverse();
+  SessionRig measured = rig_of_camera(truth3, st.shots[3].pan_deg);
   measured.camera_from_head.linear() =
       Eigen::AngleAxisd(0.03 * M_PI / 180, Eigen::Vector3d(1, 0, 1).normalized())
           .toRotationMatrix() *

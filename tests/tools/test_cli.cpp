@@ -412,15 +412,11 @@ TEST(CliProcess, PlacesThePhotosByARigMeasuredBefore) {
   scanrig::LearnedRig learned;
   learned.session = "20261224T120000Z";
   learned.photos = 12;
-  const scanrig::TsaiCamera cam = scanrig::from_opencv(*truth).camera;
-  learned.rig.lens = cam;
+  learned.rig = scanrig::rig_of_camera(scanrig::from_opencv(*truth).camera, pan);
   learned.rig.camera_from_head.linear() =
       Eigen::AngleAxisd(0.03 * M_PI / 180, Eigen::Vector3d(0, 1, 1).normalized())
           .toRotationMatrix() *
-      cam.R;
-  learned.rig.camera_from_head.translation() = cam.T;
-  learned.rig.camera_from_head =
-      learned.rig.camera_from_head * scanrig::head_from_laser(pan).inverse();
+      learned.rig.camera_from_head.linear();
   ASSERT_TRUE(scanrig::save_learned_rig(dir + "/rig.json", learned, *rig));
 
   const std::string process = std::string(SCANRIG_BIN) + " process " + st;
