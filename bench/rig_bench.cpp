@@ -11,11 +11,16 @@
 //
 // Usage: rig_bench [--line-rate HZ] [--photos K] [--seed N] [--json FILE] [--dir DIR]
 //                  [--trigger-delay-us US] [--sessions N] [--clock-ppm PPM]
+//                  [--remount-deg YAW[,PITCH[,ROLL]]]
 // --clock-ppm: how far the simulated instrument's timer runs from the
 // host's clock (default the simulated rig's: -40 ppm, a crystal's).
 // --sessions N: N whole scans one after the other on the same rig, each
 // session after the first starting from the rig the one before measured
 // (processing.carry_rig: docs/daemon.md); a table for each.
+// --remount-deg: before the second session the camera is taken off and put
+// back turned by these degrees (the rig and the daemon restarted, as a
+// field crew sets the rig up again): the rig carried from the first session
+// is then wrong, and the second must find that out and measure its own.
 // --trigger-delay-us: camera_device.trigger_delay_us in the daemon's
 // configuration (2000, the simulated camera's data sheet: its delay is
 // 2000 +- 500; 0 shows what an unconfigured delay costs).
@@ -24,6 +29,7 @@
 // by default a temporary directory, removed at the end.
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -31,7 +37,9 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <memory>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <thread>
 
 #include "core/camera_io.hpp"
@@ -69,6 +77,8 @@ int main(int argc, char** argv) {
   double trigger_delay_us = 2000;
   int sessions = 1;
   double clock_ppm = scanrig::sim::RigSimOptions{}.faults.clock_ppm;
+  std::array<double, 3> turn{0, 0, 0};
+  std::optional<std::array<double, 3>> remount;
   // Each option takes a value; anything else (--help among them) prints the
   // usage instead of starting a two-minute run.
   for (int i = 1; i < argc; i += 2) {
@@ -89,10 +99,14 @@ int main(int argc, char** argv) {
       clock_ppm = std::atof(argv[i + 1]);
     else if (has_value && !std::strcmp(argv[i], "--sessions"))
       sessions = std::max(1, std::atoi(argv[i + 1]));
+    else if (has_value && !std::strcmp(argv[i], "--remount-deg") &&
+             std::sscanf(argv[i + 1], "%lf,%lf,%lf", &turn[0], &turn[1], &turn[2]) >= 1)
+      remount = turn;
     else {
       std::fprintf(stderr,
                    "usage: rig_bench [--line-rate HZ] [--photos K] [--seed N] [--json FILE] "
-                   "[--dir DIR] [--trigger-delay-us US] [--sessions N] [--clock-ppm PPM]\n");
+                   "[--dir DIR] [--trigger-delay-us US] [--sessions N] [--clock-ppm PPM] "
+                   "[--remount-deg YAW[,PITCH[,ROLL]]]\n");
       return 2;
     }
   }
@@ -120,7 +134,6 @@ int main(int argc, char** argv) {
                         << "[control]\nsocket = \"" << dir.string()
                         << "/ctl.sock\"\ngroup = \"\"\n";
 
-  std::atomic<bool> stop{false};
   scanrig::sim::RigSimOptions ro;
   ro.config = config;
   ro.seed = seed;
@@ -128,18 +141,39 @@ int main(int argc, char** argv) {
   ro.faults.clock_ppm = clock_ppm;
   ro.truth_dir = (dir / "truth").string();  // each frame's true pan angle
   ro.threads = 1;  // the camera renders on one core, as a camera's own electronics would
-  std::thread rig([&] { scanrig::sim::run_rig(ro, stop); });
-  while (!fs::exists(dir / "dev.sock")) std::this_thread::sleep_for(std::chrono::milliseconds(50));
-  scanrig::DaemonOptions dopt;
-  dopt.config_path = config;
-  auto daemon = scanrig::Daemon::create(dopt);
-  if (!daemon) {
-    std::fprintf(stderr, "rig_bench: %s\n", daemon.error().message.c_str());
-    stop = true;
-    rig.join();
-    return 2;
-  }
-  std::thread d([&] { (*daemon)->run(stop); });
+  // The simulated rig and the daemon on their threads; taken down and
+  // brought up again between sessions when the camera is remounted.
+  struct Running {
+    std::atomic<bool> stop{false};
+    std::thread rig, daemon;
+    ~Running() {
+      stop = true;
+      if (daemon.joinable()) daemon.join();
+      if (rig.joinable()) rig.join();
+    }
+  };
+  std::unique_ptr<scanrig::Daemon> daemon;
+  std::unique_ptr<Running> up;  // after the daemon: stopped and joined before it goes
+  auto bring_up = [&]() -> bool {
+    up.reset();
+    daemon.reset();
+    fs::remove(dir / "dev.sock");
+    up = std::make_unique<Running>();
+    up->rig = std::thread([&, r = up.get()] { scanrig::sim::run_rig(ro, r->stop); });
+    while (!fs::exists(dir / "dev.sock"))
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    scanrig::DaemonOptions dopt;
+    dopt.config_path = config;
+    auto created = scanrig::Daemon::create(dopt);
+    if (!created) {
+      std::fprintf(stderr, "rig_bench: %s\n", created.error().message.c_str());
+      return false;
+    }
+    daemon = std::move(*created);
+    up->daemon = std::thread([&, r = up.get()] { daemon->run(r->stop); });
+    return true;
+  };
+  if (!bring_up()) return 2;
   const std::string sock = (dir / "ctl.sock").string();
   auto ask = [&](const json& r) {
     auto a = scanrig::control_request(sock, r, std::chrono::seconds(20));
@@ -149,13 +183,16 @@ int main(int argc, char** argv) {
   for (int session = 0; session < sessions; ++session) {
     if (sessions > 1)
       std::printf("%ssession %d of %d\n", session ? "\n" : "", session + 1, sessions);
+    if (session == 1 && remount) {
+      ro.remount_deg = *remount;
+      std::printf("the camera remounted: turned by yaw %.2f, pitch %.2f, roll %.2f deg\n",
+                  ro.remount_deg[0], ro.remount_deg[1], ro.remount_deg[2]);
+      if (!bring_up()) return 2;
+    }
     const auto t0 = Clock::now();
     const json started = ask({{"cmd", "start"}, {"plan", {{"photos", photos}}}});
     if (!started.value("ok", false)) {
       std::fprintf(stderr, "rig_bench: start: %s\n", started.dump().c_str());
-      stop = true;
-      d.join();
-      rig.join();
       return 2;
     }
     double scan_end_s = -1;
@@ -287,9 +324,7 @@ int main(int argc, char** argv) {
                         {"preview_latency_s", latency},
                         {"status", s}});
   }
-  stop = true;
-  d.join();
-  rig.join();
+  up.reset();
   std::ofstream(json_path) << (sessions == 1 ? runs[0] : json{{"sessions", runs}}).dump(1) << "\n";
   if (keep_dir.empty()) fs::remove_all(dir);
   return 0;

@@ -299,11 +299,16 @@ void apply_session_rig(const Scan& scan, const cv::Mat& photo_bgr, double pan_de
   c.edge_contrast = ck.edge_contrast;
   c.mean_edge_px = ck.mean_edge_px;
   c.edge_fit_px = ck.edge_fit_px;
+  // A rig with no members here was measured elsewhere (one carried from
+  // an earlier session, tools/learned_rig.hpp).
+  const std::string refined =
+      rig.edge_photos > 0 ? "refined on " + std::to_string(rig.edge_photos) + " photos' edges"
+                          : std::string();
   const std::string fitted =
-      "the session's rig (fitted to " + std::to_string(rep.session.shots) + " registered photos" +
-      (rig.edge_photos > 0 ? ", refined on " + std::to_string(rig.edge_photos) + " photos' edges"
-                           : std::string()) +
-      ")";
+      rep.session.shots > 0
+          ? "the session's rig (fitted to " + std::to_string(rep.session.shots) +
+                " registered photos" + (refined.empty() ? "" : ", " + refined) + ")"
+          : "the rig measured before this session" + (refined.empty() ? "" : " (" + refined + ")");
   std::string why;
   if (ck.median_edge_px < 0 || ck.edge_contrast < 0)
     why = "too few edges to check it";
@@ -319,7 +324,7 @@ void apply_session_rig(const Scan& scan, const cv::Mat& photo_bgr, double pan_de
   if (!c.success) {
     rep.reason += "; " + fitted + " at pan " + std::to_string(pan_deg) +
                   " deg does not agree with the photo (" + why +
-                  "): a photo of another place, or a wrong pan angle?";
+                  "): a photo of another place, a wrong pan angle, or a camera moved on its mount?";
     return;
   }
   const bool own_passed = rep.success;

@@ -1,5 +1,7 @@
 #include "daemon/processor.hpp"
 
+#include <spdlog/spdlog.h>
+
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
@@ -329,6 +331,8 @@ void Processor::register_photo_now(int index, int attempt, bool rig_only) {
         }
       } else {
         rig_said = r.reason;
+        spdlog::info("photo {}: the {} rig (v{}) disagrees, registering it alone: {}", name,
+                     carried ? "carried" : "session's", version, r.reason);
       }
     }
     if (!rep && rig_only) return;  // no rig, or one it disagrees with: its failure stands
@@ -428,11 +432,17 @@ void Processor::register_photo_now(int index, int attempt, bool rig_only) {
     q.camera = rep->exported->camera;
     q.by_rig = rep->session.used;
     q.preview_latency_s = std::chrono::duration<double>(blended - covered).count();
+    spdlog::info(
+        "photo {}: registered {}, mean edge distance {:.2f} px, {} inliers; in the preview "
+        "{:.2f} s after its lines",
+        name, rep->session.used ? "by the session rig v" + std::to_string(version) : "alone",
+        q.mean_edge_px, q.inliers, q.preview_latency_s);
     std::lock_guard rig_lock(rig_m_);
     placed_with_[index] = rep->session.used ? version : 0;
   } else {
     q.state = PhotoState::kFailed;
     q.note = !problem.empty() ? problem : rep ? rep->reason : "registration failed";
+    spdlog::info("photo {}: not registered: {}", name, q.note);
   }
 }
 
@@ -476,11 +486,18 @@ bool Processor::learn_from(int index, int attempt, const Scan& scan,
     // photos, which then register alone and agree on the session's own.)
     if (fitted && rig_carried_ && !replaces_measured_rig(*fitted)) fitted.reset();
     if (!fitted && (!session_rig_ || rig_carried_)) return false;  // a carried rig stands till then
+    const bool was_carried = rig_carried_;
     rig_carried_ = false;
     session_rig_ = std::move(fitted);
     rig_fitted_ = session_rig_.has_value();
     version = ++rig_version_;
-    if (!session_rig_) return false;
+    if (!session_rig_) {
+      spdlog::info("session rig: the shots no longer agree on one; photos register alone");
+      return false;
+    }
+    spdlog::info("session rig v{}: fitted to {} of {} photos' shots{}", version,
+                 session_rig_->members.size(), shots.size(),
+                 was_carried ? ", in place of the rig carried from an earlier session" : "");
   }
   // The photos that failed before this rig: offered to it (a check of
   // their edges at its camera), each once per rig.

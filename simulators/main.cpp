@@ -133,6 +133,10 @@ int main(int argc, char** argv) {
                   "the camera stops answering after this many triggered frames");
   rig->add_option("--threads", ropt.threads, "rendering threads (0: all cores)")
       ->check(CLI::Range(0, 256));
+  rig->add_option("--remount-deg", ropt.remount_deg,
+                  "YAW,PITCH,ROLL: the camera put back turned by these from its seed's mount")
+      ->delimiter(',')
+      ->check(CLI::Range(-30.0, 30.0));
 
   if (const auto code = scanrig::parse_command_line(app, argc, argv)) return *code;
 

@@ -59,7 +59,10 @@ int run_rig(const RigSimOptions& o, const std::atomic<bool>& stop) {
   LaserTruth colour;
   const Scan scan = simulate_scan(*world, cfg.scanner, LaserOptions{}, o.seed, &colour, o.threads);
   std::mt19937 gen(o.seed * 7919u + 17u);
-  const RigTruth truth = draw_rig_truth(cfg, gen);
+  RigTruth truth = draw_rig_truth(cfg, gen);
+  truth.mount.yaw_deg += o.remount_deg[0];
+  truth.mount.pitch_deg += o.remount_deg[1];
+  truth.mount.roll_deg += o.remount_deg[2];
   const double vignetting = std::uniform_real_distribution<double>(0.15, 0.35)(gen);
   if (!o.truth_dir.empty()) {
     std::error_code ec;

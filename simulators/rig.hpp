@@ -8,6 +8,7 @@
 // (or when it grabs a frame): the daemon never says what to render.
 #pragma once
 
+#include <array>
 #include <atomic>
 #include <cstdint>
 #include <string>
@@ -30,6 +31,10 @@ struct RigSimOptions {
     f.clock_ppm = -40;
     return f;
   }();
+  // The camera taken off the head and put back: turned by these (yaw,
+  // pitch, roll, degrees) from the mount the seed draws, so that a rig
+  // measured before no longer holds.
+  std::array<double, 3> remount_deg{0, 0, 0};
   int camera_quiet_after = -1;  // frames the camera makes before it stops answering (-1: never)
   // Ground truth: texture.png, scan.ptx, and per frame frame-SEQ.json (the
   // camera) and a line of frames.jsonl (sequence, pan angle).

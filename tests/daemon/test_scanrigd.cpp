@@ -326,6 +326,37 @@ TEST_F(Rig, WholeScanTakesEveryPhotoAtItsAngleRegistersAndWritesTheModel) {
     ASSERT_TRUE(cam) << cam.error().message;
     EXPECT_LT(sim::median_error_px(*next_scan, *truth, cam->camera, 1), 2.0) << "photo " << i;
   }
+
+  // The camera taken off and put back a few degrees turned, the rig set up
+  // again: the carried rig no longer fits, its checks refuse the photos,
+  // they register alone and this session measures its own rig.
+  daemon_ = Child();
+  rig_ = Child();  // (before the new one: it takes the same port)
+  fs::rename(dir_ + "/rig.log", dir_ + "/rig-before.log");
+  start_rig({"--remount-deg", "3,1.5,0"});
+  start_daemon();
+  const json moved = run_scan(4, 600s);
+  ASSERT_EQ(moved["state"], "idle");
+  const std::string log = slurp(dir_ + "/daemon.log");
+  EXPECT_NE(log.find("the carried rig (v1) disagrees"), std::string::npos) << log;
+  EXPECT_NE(log.find("in place of the rig carried from an earlier session"), std::string::npos)
+      << log;
+  EXPECT_FALSE(moved["session_rig"]["carried"].get<bool>()) << moved["session_rig"].dump();
+  auto moved_scan = read_ptx_scan(moved["session_dir"].get<std::string>() + "/scan.ptx");
+  ASSERT_TRUE(moved_scan) << moved_scan.error().message;
+  for (const json& p : moved["photos"]) {
+    const int i = p["index"];
+    ASSERT_EQ(p["state"], "registered") << p.dump();
+    char name[32];
+    std::snprintf(name, sizeof name, "/photos/%02d.json", i);
+    const json meta = json::parse(slurp(moved["session_dir"].get<std::string>() + name));
+    std::snprintf(name, sizeof name, "/truth/frame-%06u.json", meta["sequence"].get<uint32_t>());
+    auto truth = read_truth_json(dir_ + name);
+    ASSERT_TRUE(truth) << truth.error().message;
+    auto cam = read_camera_yml(p["registration"].get<std::string>() + "/camera.yml");
+    ASSERT_TRUE(cam) << cam.error().message;
+    EXPECT_LT(sim::median_error_px(*moved_scan, *truth, cam->camera, 1), 2.0) << "photo " << i;
+  }
 }
 
 TEST_F(Rig, AScannerThatHangsUpMidScanIsReconnectedAndNoLineIsLost) {
