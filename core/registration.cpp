@@ -18,6 +18,13 @@ namespace scanrig {
 
 namespace {
 
+// The reflectance edges' threshold is at least this many times the median
+// of the non-zero gradients (canny_high_threshold, core/rescale.hpp): over
+// a window of grass and sky the strongest tenth of the gradients is the
+// near-infrared speckle, whose edges no photo edge matches
+// (docs/registration.md, "Known limits").
+constexpr double kReflectanceSpeckleFactor = 3;
+
 using Clock = std::chrono::steady_clock;
 double since(Clock::time_point t) {
   return std::chrono::duration<double>(Clock::now() - t).count();
@@ -433,9 +440,11 @@ struct ReflectanceEdgeMaps {
 };
 // The reflectance image's Canny edges at `high`
 // (RegistrationOptions::reflectance_edge_high); not positive, at the
-// image's own threshold (its strongest tenth of gradients).
+// image's own threshold: its strongest tenth of gradients, and above the
+// speckle (kReflectanceSpeckleFactor).
 cv::Mat reflectance_canny(const cv::Mat& refl8, double high) {
-  return high > 0 ? canny_at(refl8, high, 0.5) : auto_canny(refl8, 0.10, 0.5);
+  return high > 0 ? canny_at(refl8, high, 0.5)
+                  : auto_canny(refl8, 0.10, 0.5, kReflectanceSpeckleFactor);
 }
 
 ReflectanceEdgeMaps reflectance_edge_maps(const cv::Mat& refl8, double high) {
@@ -2220,6 +2229,8 @@ RegistrationReport register_photo_on(const Scan& scan, const cv::Mat& photo_bgr,
 }  // namespace
 
 double reflectance_edge_threshold(const Scan& scan) {
+  // Without the speckle's floor: measured with it, the none modes (which
+  // take this threshold) did no better (docs/registration.md, Known limits).
   return canny_high_threshold(feature_image(scan), 0.10);
 }
 

@@ -60,7 +60,7 @@ constexpr double kCannyFloor = 8.0;
 
 // The strongest `edge_fraction` of the pixels seed edges, so speckle and
 // fine texture do not; -1 for an image too small to tell.
-double high_threshold(const Gradients& g, double edge_fraction) {
+double high_threshold(const Gradients& g, double edge_fraction, double noise_factor) {
   cv::Mat fx, fy, mag;
   g.gx.convertTo(fx, CV_32F);
   g.gy.convertTo(fy, CV_32F);
@@ -72,7 +72,16 @@ double high_threshold(const Gradients& g, double edge_fraction) {
   if (v.size() < 20) return -1;
   const size_t k = std::min(v.size() - 1, static_cast<size_t>((1 - edge_fraction) * v.size()));
   std::nth_element(v.begin(), v.begin() + k, v.end());
-  return std::max(kCannyFloor, double(v[k]));
+  double high = std::max(kCannyFloor, double(v[k]));
+  if (noise_factor > 0) {
+    // (canny_high_threshold in rescale.hpp says why.)
+    std::erase(v, 0.f);
+    if (v.size() >= 20) {
+      std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+      high = std::max(high, noise_factor * double(v[v.size() / 2]));
+    }
+  }
+  return high;
 }
 
 cv::Mat canny_of(const Gradients& g, double high, double low_ratio) {
@@ -84,18 +93,19 @@ cv::Mat canny_of(const Gradients& g, double high, double low_ratio) {
 
 }  // namespace
 
-double canny_high_threshold(const cv::Mat& grey8, double edge_fraction) {
-  return high_threshold(smoothed_gradients(grey8), edge_fraction);
+double canny_high_threshold(const cv::Mat& grey8, double edge_fraction, double noise_factor) {
+  return high_threshold(smoothed_gradients(grey8), edge_fraction, noise_factor);
 }
 
 cv::Mat canny_at(const cv::Mat& grey8, double high, double low_ratio) {
   return canny_of(smoothed_gradients(grey8), high, low_ratio);
 }
 
-cv::Mat auto_canny(const cv::Mat& grey8, double edge_fraction, double low_ratio) {
+cv::Mat auto_canny(const cv::Mat& grey8, double edge_fraction, double low_ratio,
+                   double noise_factor) {
   // Thresholds from the image's own gradients.
   const Gradients g = smoothed_gradients(grey8);
-  return canny_of(g, high_threshold(g, edge_fraction), low_ratio);
+  return canny_of(g, high_threshold(g, edge_fraction, noise_factor), low_ratio);
 }
 
 cv::Mat floor_canny(const cv::Mat& grey8, double low_ratio) {

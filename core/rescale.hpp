@@ -57,16 +57,28 @@ struct RescaleResult {
   std::string message;
 };
 
-// Canny with thresholds from the image's own gradient statistics.
-cv::Mat auto_canny(const cv::Mat& grey8, double edge_fraction, double low_ratio);
+// Canny with thresholds from the image's own gradient statistics: the
+// strongest `edge_fraction` of its gradients seed edges, and with a
+// `noise_factor`, nothing weaker than that many times the median of its
+// non-zero gradients (below).
+cv::Mat auto_canny(const cv::Mat& grey8, double edge_fraction, double low_ratio,
+                   double noise_factor = 0);
 // The size cv::resize gives `size` scaled by `scale` (rounded as it rounds),
 // and whether nothing is left of it: cv::resize throws on an empty size.
 cv::Size resized_size(cv::Size size, double scale);
 bool resizes_to_nothing(cv::Size size, double scale);
 // auto_canny's high threshold for an image (its strongest `edge_fraction`
 // of gradients, at least the floor), and Canny at a given high threshold:
-// auto_canny(g, f, l) is canny_at(g, canny_high_threshold(g, f), l).
-double canny_high_threshold(const cv::Mat& grey8, double edge_fraction);
+// auto_canny(g, f, l, n) is canny_at(g, canny_high_threshold(g, f, n), l).
+// The noise factor is for an image that may be mostly noise, such as a
+// laser's reflectance over grass (speckle): there the strongest tenth of
+// the gradients is noise too. The median of the non-zero gradient
+// magnitudes (zero inside regions with no return) is the noise's where
+// noise covers most of the image; for noise alone (a Rayleigh magnitude)
+// the strongest tenth starts at 1.8 times it, and 3 times it is passed by
+// about 0.2 % of the noise's pixels. Where edges and smooth surfaces fill
+// the image the median is low and the factor changes nothing.
+double canny_high_threshold(const cv::Mat& grey8, double edge_fraction, double noise_factor = 0);
 cv::Mat canny_at(const cv::Mat& grey8, double high, double low_ratio);
 // Canny at auto_canny's floor (a gradient of about one grey level per
 // pixel), whatever the image holds: every edge of a smooth, resampled image.

@@ -924,6 +924,44 @@ TEST(Rescale, CannyAtTheImagesOwnThresholdIsAutoCanny) {
   EXPECT_EQ(cv::countNonZero(canny_at(tiny, -1, 0.5)), 0);
 }
 
+// Speckle over most of an image (a laser's reflectance of grass) and one
+// object: the strongest tenth of the gradients is speckle, so edges
+// everywhere; with the noise factor only the object's outline is left. On
+// an image of smooth surfaces and edges the factor changes nothing.
+TEST(Rescale, TheNoiseFactorKeepsCannyAboveTheSpeckle) {
+  cv::Mat grass(200, 300, CV_8U);
+  cv::RNG rng(11);
+  rng.fill(grass, cv::RNG::NORMAL, 90, 25);
+  cv::rectangle(grass, {120, 70, 40, 60}, cv::Scalar(240), cv::FILLED);  // a post against it
+  grass(cv::Rect(0, 0, 300, 40)).setTo(0);                               // sky: no return
+  const double plain = canny_high_threshold(grass, 0.10);
+  const double floored = canny_high_threshold(grass, 0.10, 3);
+  EXPECT_GT(floored, 1.3 * plain);
+  const cv::Mat speckle = auto_canny(grass, 0.10, 0.5), kept = auto_canny(grass, 0.10, 0.5, 3);
+  EXPECT_EQ(cv::countNonZero(kept != canny_at(grass, floored, 0.5)), 0);
+  // Edges away from the post and the sky's border are speckle's.
+  cv::Mat away(grass.size(), CV_8U, cv::Scalar(255));
+  cv::rectangle(away, {112, 62, 56, 76}, cv::Scalar(0), cv::FILLED);
+  away(cv::Rect(0, 0, 300, 48)).setTo(0);
+  const int speckle_away = cv::countNonZero(speckle & away);
+  const int kept_away = cv::countNonZero(kept & away);
+  std::printf("edge cells away from the post and the sky: %d, above the speckle %d\n", speckle_away,
+              kept_away);
+  EXPECT_GT(speckle_away, 2000);
+  EXPECT_LT(kept_away, speckle_away / 5);
+  EXPECT_GT(cv::countNonZero(kept & ~away), 150);  // the post's outline (200 cells) and the sky's
+  // Walls, shelves and a door, as a laboratory's windows hold them: their
+  // edges are over a tenth of the gradients and the median is the walls'
+  // (next to none), so the factor leaves the threshold as it was.
+  cv::Mat room(200, 300, CV_8U, cv::Scalar(120));
+  for (int x = 10; x < 300; x += 24)
+    for (int y = 10; y < 200; y += 20)
+      cv::rectangle(room, {x, y, 14, 12}, cv::Scalar(60 + (x + y) % 120), cv::FILLED);
+  const double room_plain = canny_high_threshold(room, 0.10);
+  EXPECT_GT(room_plain, 8);  // the shelves' edges, above the floor
+  EXPECT_EQ(canny_high_threshold(room, 0.10, 3), room_plain);
+}
+
 // A photo with nothing left at the scan's resolution (a strip of pixels,
 // or a narrow lens's photo over a few cells) ends the rescaling with a
 // reason; cv::resize threw on the empty size it rounded to.
