@@ -207,6 +207,27 @@ class Rig : public ::testing::Test {
                     timeout, "the scan's end");
   }
 
+  // How far a registered photo's camera (status' entry) is from the
+  // simulator's true one at its frame: the median over the scan's points
+  // it sees. NaN, and a failure, when a file is missing.
+  double truth_error_px(const json& photo, const std::string& session_dir, const Scan& scan) {
+    char name[32];
+    std::snprintf(name, sizeof name, "/photos/%02d.json", photo["index"].get<int>());
+    const json meta = json::parse(slurp(session_dir + name), nullptr, false);
+    if (!meta.is_object() || !meta.contains("sequence")) {
+      ADD_FAILURE() << session_dir << name << ": no frame sequence";
+      return NAN;
+    }
+    std::snprintf(name, sizeof name, "/truth/frame-%06u.json", meta["sequence"].get<uint32_t>());
+    const auto truth = read_truth_json(dir_ + name);
+    const auto cam = read_camera_yml(photo["registration"].get<std::string>() + "/camera.yml");
+    if (!truth || !cam) {
+      ADD_FAILURE() << (!truth ? truth.error().message : cam.error().message);
+      return NAN;
+    }
+    return sim::median_error_px(scan, *truth, cam->camera, 1);
+  }
+
   // Pan angles of the frames the camera made, by sequence number.
   std::map<uint32_t, double> truth_pans() {
     std::map<uint32_t, double> out;
@@ -270,13 +291,7 @@ TEST_F(Rig, WholeScanTakesEveryPhotoAtItsAngleRegistersAndWritesTheModel) {
       continue;
     }
     ++registered;
-    auto cam = read_camera_yml(p["registration"].get<std::string>() + "/camera.yml");
-    ASSERT_TRUE(cam) << cam.error().message;
-    char tname[32];
-    std::snprintf(tname, sizeof tname, "/truth/frame-%06u.json", seq);
-    auto truth = read_truth_json(dir_ + tname);
-    ASSERT_TRUE(truth) << truth.error().message;
-    const double err = sim::median_error_px(*scan, *truth, cam->camera, 1);
+    const double err = truth_error_px(p, session, *scan);
     // Its edges at the camera it has: the mean says more than the median
     // (whole cells, mostly); status gives both.
     const double mean_edge = p.value("mean_edge_px", -1.0);
@@ -316,15 +331,8 @@ TEST_F(Rig, WholeScanTakesEveryPhotoAtItsAngleRegistersAndWritesTheModel) {
     EXPECT_EQ(p["placed_by"], "session rig") << p.dump();
     // The carried rig's check, at most once more by this session's own.
     EXPECT_GE(p.value("rig_checks", 0), 1) << p.dump();
-    char name[32];
-    std::snprintf(name, sizeof name, "/photos/%02d.json", i);
-    const json meta = json::parse(slurp(next["session_dir"].get<std::string>() + name));
-    std::snprintf(name, sizeof name, "/truth/frame-%06u.json", meta["sequence"].get<uint32_t>());
-    auto truth = read_truth_json(dir_ + name);
-    ASSERT_TRUE(truth) << truth.error().message;
-    auto cam = read_camera_yml(p["registration"].get<std::string>() + "/camera.yml");
-    ASSERT_TRUE(cam) << cam.error().message;
-    EXPECT_LT(sim::median_error_px(*next_scan, *truth, cam->camera, 1), 2.0) << "photo " << i;
+    EXPECT_LT(truth_error_px(p, next["session_dir"].get<std::string>(), *next_scan), 2.0)
+        << "photo " << i;
   }
 
   // The camera taken off and put back a few degrees turned, the rig set up
@@ -347,15 +355,8 @@ TEST_F(Rig, WholeScanTakesEveryPhotoAtItsAngleRegistersAndWritesTheModel) {
   for (const json& p : moved["photos"]) {
     const int i = p["index"];
     ASSERT_EQ(p["state"], "registered") << p.dump();
-    char name[32];
-    std::snprintf(name, sizeof name, "/photos/%02d.json", i);
-    const json meta = json::parse(slurp(moved["session_dir"].get<std::string>() + name));
-    std::snprintf(name, sizeof name, "/truth/frame-%06u.json", meta["sequence"].get<uint32_t>());
-    auto truth = read_truth_json(dir_ + name);
-    ASSERT_TRUE(truth) << truth.error().message;
-    auto cam = read_camera_yml(p["registration"].get<std::string>() + "/camera.yml");
-    ASSERT_TRUE(cam) << cam.error().message;
-    EXPECT_LT(sim::median_error_px(*moved_scan, *truth, cam->camera, 1), 2.0) << "photo " << i;
+    EXPECT_LT(truth_error_px(p, moved["session_dir"].get<std::string>(), *moved_scan), 2.0)
+        << "photo " << i;
   }
 }
 
