@@ -416,34 +416,38 @@ void Processor::register_photo_now(int index, int attempt, bool rig_only) {
   const double preview_s = ok ? since(t1) : 0;
   const auto blended = Clock::now();
   if (rep && photo) write_registration_pictures(lines_so_far, *photo, in, *rep, out_dir);
-  std::lock_guard lock(m_);
-  PhotoProgress& q = photos_[size_t(index)];
-  if (q.attempt != attempt) return;  // retaken meanwhile: that photo's job counts
-  q.register_s = register_s;
-  q.preview_s = preview_s;
-  if (rep) {
-    q.inliers = rep->inliers;
-    q.median_edge_px = rep->median_edge_after_px;
-    q.mean_edge_px = rep->mean_edge_after_px;
-    q.rms_px = rep->rms_px;
+  std::string said;  // logged once the locks are let go: a slow journal must not hold the lines
+  {
+    std::lock_guard lock(m_);
+    PhotoProgress& q = photos_[size_t(index)];
+    if (q.attempt != attempt) return;  // retaken meanwhile: that photo's job counts
+    q.register_s = register_s;
+    q.preview_s = preview_s;
+    if (rep) {
+      q.inliers = rep->inliers;
+      q.median_edge_px = rep->median_edge_after_px;
+      q.mean_edge_px = rep->mean_edge_after_px;
+      q.rms_px = rep->rms_px;
+    }
+    if (ok && problem.empty()) {
+      q.state = PhotoState::kRegistered;
+      q.camera = rep->exported->camera;
+      q.by_rig = rep->session.used;
+      q.preview_latency_s = std::chrono::duration<double>(blended - covered).count();
+      said = fmt::format(
+          "registered {}, mean edge distance {:.2f} px, {} inliers; in the preview {:.2f} s after "
+          "its lines",
+          rep->session.used ? "by the session rig v" + std::to_string(version) : "alone",
+          q.mean_edge_px, q.inliers, q.preview_latency_s);
+      std::lock_guard rig_lock(rig_m_);
+      placed_with_[index] = rep->session.used ? version : 0;
+    } else {
+      q.state = PhotoState::kFailed;
+      q.note = !problem.empty() ? problem : rep ? rep->reason : "registration failed";
+      said = "not registered: " + q.note;
+    }
   }
-  if (ok && problem.empty()) {
-    q.state = PhotoState::kRegistered;
-    q.camera = rep->exported->camera;
-    q.by_rig = rep->session.used;
-    q.preview_latency_s = std::chrono::duration<double>(blended - covered).count();
-    spdlog::info(
-        "photo {}: registered {}, mean edge distance {:.2f} px, {} inliers; in the preview "
-        "{:.2f} s after its lines",
-        name, rep->session.used ? "by the session rig v" + std::to_string(version) : "alone",
-        q.mean_edge_px, q.inliers, q.preview_latency_s);
-    std::lock_guard rig_lock(rig_m_);
-    placed_with_[index] = rep->session.used ? version : 0;
-  } else {
-    q.state = PhotoState::kFailed;
-    q.note = !problem.empty() ? problem : rep ? rep->reason : "registration failed";
-    spdlog::info("photo {}: not registered: {}", name, q.note);
-  }
+  spdlog::info("photo {}: {}", name, said);
 }
 
 bool Processor::learn_from(int index, int attempt, const Scan& scan,
@@ -478,7 +482,8 @@ bool Processor::learn_from(int index, int attempt, const Scan& scan,
     generation = ++shots_generation_;
   }
   auto fitted = fit_session_rig(shots);
-  int version = 0;
+  int version = 0, members = 0;
+  bool was_carried = false, have_rig = false;
   {
     std::lock_guard lock(rig_m_);
     if (generation != shots_generation_) return false;  // a later photo's fit has more to go on
@@ -486,19 +491,22 @@ bool Processor::learn_from(int index, int attempt, const Scan& scan,
     // photos, which then register alone and agree on the session's own.)
     if (fitted && rig_carried_ && !replaces_measured_rig(*fitted)) fitted.reset();
     if (!fitted && (!session_rig_ || rig_carried_)) return false;  // a carried rig stands till then
-    const bool was_carried = rig_carried_;
+    was_carried = rig_carried_;
     rig_carried_ = false;
     session_rig_ = std::move(fitted);
     rig_fitted_ = session_rig_.has_value();
     version = ++rig_version_;
-    if (!session_rig_) {
-      spdlog::info("session rig: the shots no longer agree on one; photos register alone");
-      return false;
-    }
-    spdlog::info("session rig v{}: fitted to {} of {} photos' shots{}", version,
-                 session_rig_->members.size(), shots.size(),
-                 was_carried ? ", in place of the rig carried from an earlier session" : "");
+    have_rig = session_rig_.has_value();
+    members = have_rig ? int(session_rig_->members.size()) : 0;
   }
+  // (Outside rig_m_, as above.)
+  if (!have_rig) {
+    spdlog::info("session rig: the shots no longer agree on one; photos register alone");
+    return false;
+  }
+  spdlog::info("session rig v{}: fitted to {} of {} photos' shots{}", version, members,
+               shots.size(),
+               was_carried ? ", in place of the rig carried from an earlier session" : "");
   // The photos that failed before this rig: offered to it (a check of
   // their edges at its camera), each once per rig.
   std::lock_guard lock(m_);
