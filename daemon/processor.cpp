@@ -482,8 +482,9 @@ bool Processor::learn_from(int index, int attempt, const Scan& scan,
     generation = ++shots_generation_;
   }
   auto fitted = fit_session_rig(shots);
-  int version = 0, members = 0;
-  bool was_carried = false, have_rig = false;
+  int version = 0;
+  bool was_carried = false;
+  std::optional<size_t> members;  // of the new rig, if there is one
   {
     std::lock_guard lock(rig_m_);
     if (generation != shots_generation_) return false;  // a later photo's fit has more to go on
@@ -496,15 +497,14 @@ bool Processor::learn_from(int index, int attempt, const Scan& scan,
     session_rig_ = std::move(fitted);
     rig_fitted_ = session_rig_.has_value();
     version = ++rig_version_;
-    have_rig = session_rig_.has_value();
-    members = have_rig ? int(session_rig_->members.size()) : 0;
+    if (session_rig_) members = session_rig_->members.size();
   }
   // (Outside rig_m_, as above.)
-  if (!have_rig) {
+  if (!members) {
     spdlog::info("session rig: the shots no longer agree on one; photos register alone");
     return false;
   }
-  spdlog::info("session rig v{}: fitted to {} of {} photos' shots{}", version, members,
+  spdlog::info("session rig v{}: fitted to {} of {} photos' shots{}", version, *members,
                shots.size(),
                was_carried ? ", in place of the rig carried from an earlier session" : "");
   // The photos that failed before this rig: offered to it (a check of
