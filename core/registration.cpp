@@ -1032,6 +1032,77 @@ PoseSearch search_pose_on_edges(const Scan& scan, const cv::Mat& refl8, const cv
   return out;
 }
 
+// The mutual information, in bits, of two 8-bit samples over a 32 x 32
+// joint histogram; -1 with under 100 pairs.
+double mutual_information(const std::vector<std::pair<uint8_t, uint8_t>>& ab) {
+  if (ab.size() < 100) return -1;
+  constexpr int kBins = 32;
+  std::array<double, kBins * kBins> joint{};
+  std::array<double, kBins> pa{}, pb{};
+  const double w = 1.0 / ab.size();
+  for (const auto& [a, b] : ab) {
+    joint[(a >> 3) * kBins + (b >> 3)] += w;
+    pa[a >> 3] += w;
+    pb[b >> 3] += w;
+  }
+  double mi = 0;
+  for (int i = 0; i < kBins; ++i)
+    for (int j = 0; j < kBins; ++j)
+      if (const double p = joint[i * kBins + j]; p > 0) mi += p * std::log2(p / (pa[i] * pb[j]));
+  return mi;
+}
+
+// How much more the scan's reflectance tells of the photo's red channel
+// (smoothed to the cell, as the re-projection sees it) at the camera than
+// at the camera turned by three cells: the mutual information at the camera
+// over the largest of the eight turned ones'. A wrong camera has a turned
+// neighbour at least as good; a right one stands above all of them. Blind
+// to how the near-infrared and red edges differ, which the edge measures
+// are not. -1 when the camera sees too few cells.
+double intensity_contrast(const Scan& scan, const cv::Mat& refl8, const cv::Mat& valid,
+                          const cv::Mat& photo_bgr, const TsaiCamera& cam) {
+  const cv::Mat seen = cells_in_view(scan, valid, photo_bgr, cam);
+  std::vector<Eigen::Vector3d> X;
+  std::vector<uint8_t> refl;
+  for (int r = 0; r < scan.rows; ++r)
+    for (int c = 0; c < scan.cols; ++c)
+      if (seen.at<uint8_t>(r, c) && scan.valid(r, c)) {
+        X.push_back(point_of(scan, r, c));
+        refl.push_back(refl8.at<uint8_t>(r, c));
+      }
+  if (X.size() < 200) return -1;
+  const double ppc = photo_pixels_per_cell(scan, cam);
+  const double scale = std::min(1.0, 2.0 / ppc);
+  cv::Mat red;
+  red_at_cell_scale(photo_bgr, ppc, scale).convertTo(red, CV_32F);
+  std::vector<std::pair<uint8_t, uint8_t>> ab;
+  ab.reserve(X.size());
+  auto information = [&](const TsaiCamera& c) {
+    ab.clear();
+    for (size_t i = 0; i < X.size(); ++i) {
+      const auto p = c.project(X[i]);
+      if (!p) continue;
+      const double x = p->x() * scale, y = p->y() * scale;
+      if (x >= 0 && y >= 0 && x <= red.cols - 1.001 && y <= red.rows - 1.001)
+        ab.emplace_back(refl[i], cv::saturate_cast<uint8_t>(bilinear(red, x, y)));
+    }
+    return mutual_information(ab);
+  };
+  const double own = information(cam);
+  if (own <= 0) return -1;
+  const double a = 3 * ppc / cam.f;  // three cells, in radians
+  double best_turned = 0;
+  for (int k = 0; k < 8; ++k) {
+    const double t = k * std::numbers::pi / 4;
+    TsaiCamera c = cam;
+    c.R = Eigen::AngleAxisd(a, Eigen::Vector3d(std::cos(t), std::sin(t), 0)).toRotationMatrix() *
+          cam.R;
+    c.T = c.R * (cam.R.transpose() * cam.T);
+    best_turned = std::max(best_turned, information(c));
+  }
+  return best_turned > 0 ? own / best_turned : -1;
+}
+
 }  // namespace
 
 PoseSearch search_pose_on_edges(const Scan& scan, const cv::Mat& photo_bgr,
@@ -1057,6 +1128,10 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& photo_bgr, const
 double edge_fit(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& cam) {
   PhotoEdgeCache cache(photo_bgr);
   return edge_fit(scan, cache.feature(scan), cache.valid(scan), photo_bgr, cam, cache);
+}
+
+double intensity_contrast(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& cam) {
+  return intensity_contrast(scan, feature_image(scan), feature_mask(scan), photo_bgr, cam);
 }
 
 cv::Mat reproject_channel(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& cam,
@@ -1908,6 +1983,21 @@ void finish_from_camera(const Scan& scan, const cv::Mat& refl8, const cv::Mat& v
   // 5. Quality gate.
   const double side = std::max(photo_bgr.cols, photo_bgr.rows);
   const double pp_offset = cam.principal_offset().norm();
+  // The corner matches' and the edge distance's limits are waived for a
+  // camera the intensities confirm (RegistrationOptions).
+  const bool sharp = rep.edge_contrast >= o.gate_sharp_edge_contrast;
+  const bool soft_pass = rep.inliers >= o.gate_min_inliers &&
+                         rep.inlier_coverage >= o.gate_min_coverage &&
+                         rep.rms_px <= o.gate_max_rms_px &&
+                         (agree.mean_capped <= o.gate_mean_edge_px ||
+                          (agree.mean_capped <= o.gate_mean_edge_sharp_px && sharp));
+  bool confirmed = false;
+  if (!soft_pass && o.gate_confirm_intensity_contrast > 0 &&
+      rep.edge_contrast >= o.gate_confirm_edge_contrast &&
+      rep.inliers >= o.gate_confirm_inlier_fraction * o.gate_min_inliers) {
+    rep.intensity_contrast = intensity_contrast(scan, refl8, valid, photo_bgr, cam);
+    confirmed = rep.intensity_contrast >= o.gate_confirm_intensity_contrast;
+  }
   if (med < 0) {
     rep.reason = "no edges to compare after calibration";
   } else if (rep.turn_from_rig_deg > o.gate_max_turn_from_rig_deg) {
@@ -1918,22 +2008,21 @@ void finish_from_camera(const Scan& scan, const cv::Mat& refl8, const cv::Mat& v
     rep.reason = "the principal point is " + std::to_string(pp_offset) +
                  " px from the photo's centre (gate " +
                  std::to_string(o.gate_max_principal_offset * side) + " px)";
-  } else if (rep.inliers < o.gate_min_inliers) {
+  } else if (!confirmed && rep.inliers < o.gate_min_inliers) {
     rep.reason = "too few inliers (" + std::to_string(rep.inliers) + " < " +
                  std::to_string(o.gate_min_inliers) + ")";
-  } else if (rep.inlier_coverage < o.gate_min_coverage) {
+  } else if (!confirmed && rep.inlier_coverage < o.gate_min_coverage) {
     rep.reason = "control points cover only " + std::to_string(int(100 * rep.inlier_coverage)) +
                  "% of the photo (gate " + std::to_string(int(100 * o.gate_min_coverage)) + "%)";
-  } else if (rep.rms_px > o.gate_max_rms_px) {
+  } else if (!confirmed && rep.rms_px > o.gate_max_rms_px) {
     rep.reason = "reprojection rms " + std::to_string(rep.rms_px) + " px above the gate of " +
                  std::to_string(o.gate_max_rms_px) + " px";
   } else if (rep.edge_contrast >= 0 && rep.edge_contrast < o.gate_min_edge_contrast) {
     rep.reason = "the camera is no better than itself turned by three cells (edge contrast " +
                  std::to_string(rep.edge_contrast) + " < " +
                  std::to_string(o.gate_min_edge_contrast) + "): a photo of another place?";
-  } else if (agree.mean_capped > o.gate_mean_edge_px &&
-             !(agree.mean_capped <= o.gate_mean_edge_sharp_px &&
-               rep.edge_contrast >= o.gate_sharp_edge_contrast)) {
+  } else if (!confirmed && agree.mean_capped > o.gate_mean_edge_px &&
+             !(agree.mean_capped <= o.gate_mean_edge_sharp_px && sharp)) {
     rep.reason = "mean edge distance " + std::to_string(agree.mean_capped) +
                  " px above the gate of " + std::to_string(o.gate_mean_edge_px) + " px";
   } else if (med > o.gate_median_edge_px) {
@@ -1943,6 +2032,9 @@ void finish_from_camera(const Scan& scan, const cv::Mat& refl8, const cv::Mat& v
     rep.success = true;
     rep.reason = "registered: median edge distance " + std::to_string(med) + " px, " +
                  std::to_string(rep.inliers) + " inliers";
+    if (confirmed)
+      rep.reason += " (below the corner or edge limits, confirmed by the intensities: contrast " +
+                    std::to_string(rep.intensity_contrast) + ")";
   }
 }
 
@@ -2101,6 +2193,7 @@ RegistrationReport::Candidate candidate_of(const RegistrationReport& r, std::str
   c.inlier_coverage = r.inlier_coverage;
   c.rms_px = r.rms_px;
   c.edge_contrast = r.edge_contrast;
+  c.intensity_contrast = r.intensity_contrast;
   c.mean_edge_px = r.mean_edge_after_px;
   c.edge_fit_px = r.edge_fit_px;
   c.turn_from_rig_deg = r.turn_from_rig_deg;

@@ -170,6 +170,16 @@ struct RegistrationOptions {
   double gate_min_edge_contrast = 1.05;
   double gate_sharp_edge_contrast = 1.6;
   double gate_mean_edge_sharp_px = 1.25;
+  // Beyond the paper: a camera the photo's intensities confirm — its
+  // intensity contrast (RegistrationReport::intensity_contrast) at least
+  // gate_confirm_intensity_contrast and its edge contrast at least
+  // gate_confirm_edge_contrast — needs only gate_confirm_inlier_fraction of
+  // gate_min_inliers, and the coverage, rms and mean edge distance limits
+  // are waived: two measures blind to each other's failures agree on it.
+  // The gate's other checks hold. A contrast of 0 or less: never.
+  double gate_confirm_intensity_contrast = 1.05;
+  double gate_confirm_edge_contrast = 1.3;
+  double gate_confirm_inlier_fraction = 0.5;
   // When the caller's prior gives the camera's rotation (a pan angle and the
   // rig's mount), a camera turned further from it than this fails the gate:
   // the rig is trusted to this much, as the pose search (about 5 degrees
@@ -225,6 +235,10 @@ struct RegistrationReport {
   // The edge distance of the camera turned by three cells over its own
   // (edge_contrast in registration.cpp): how sharp a minimum it sits in.
   double edge_contrast = -1;
+  // The mutual information between the reflectance and the photo's red
+  // channel at the camera over the largest of the camera turned by three
+  // cells (intensity_contrast in registration.cpp); -1 when not measured.
+  double intensity_contrast = -1;
   double rms_px = 0;
   // The angle between the camera's rotation and the one the caller's prior
   // gave (the rig's mount at the pan angle); -1 without one.
@@ -262,7 +276,7 @@ struct RegistrationReport {
     std::optional<TsaiCamera> camera;
     int inliers = 0;
     double inlier_coverage = 0, rms_px = 0, edge_contrast = -1, mean_edge_px = -1, edge_fit_px = -1,
-           turn_from_rig_deg = -1;
+           turn_from_rig_deg = -1, intensity_contrast = -1;
   };
   std::vector<Candidate> candidates;
   StageTimes times;
@@ -424,6 +438,11 @@ EdgeRefinement refine_on_edges(const Scan& scan, const cv::Mat& photo_bgr, const
 // edge_fit_px): the mean oriented edge distance, capped at two cells, in
 // photo pixels; -1 when the camera sees under 100 reflectance edges.
 double edge_fit(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& camera);
+// The measure the gate confirms a camera by (RegistrationReport::
+// intensity_contrast): the mutual information between the reflectance and
+// the photo's red channel at the camera over the largest of the camera
+// turned by three cells; -1 when it sees too few cells.
+double intensity_contrast(const Scan& scan, const cv::Mat& photo_bgr, const TsaiCamera& camera);
 
 struct PoseSearch {
   TsaiCamera camera;

@@ -273,6 +273,7 @@ Result<void> write_registration(const Scan& scan, const Photo& photo_in, const R
   j["rms_px"] = rep.rms_px;
   j["inlier_coverage"] = rep.inlier_coverage;
   j["edge_contrast"] = rep.edge_contrast;
+  if (rep.intensity_contrast >= 0) j["intensity_contrast"] = rep.intensity_contrast;
   if (rep.turn_from_rig_deg >= 0) j["turn_from_rig_deg"] = rep.turn_from_rig_deg;
   j["principal_offset_px"] = principal_offset_json(rep.camera);
   nlohmann::json its = nlohmann::json::array();
@@ -350,6 +351,7 @@ nlohmann::json candidate_json(const RegistrationReport::Candidate& c) {
           {"mean_edge_px", c.mean_edge_px},
           {"edge_fit_px", c.edge_fit_px},
           {"turn_from_rig_deg", c.turn_from_rig_deg},
+          {"intensity_contrast", c.intensity_contrast},
           {"principal_offset_px", principal_offset_json(c.camera)}};
 }
 

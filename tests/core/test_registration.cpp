@@ -796,6 +796,69 @@ TEST_F(Registration, APanAngleThatIsNoNumberPlacesNothing) {
   }
 }
 
+// The intensity contrast: at the true camera the reflectance tells more of
+// the photo's red channel than at any camera turned three cells off it; a
+// camera three cells off has a neighbour (towards the truth) that does
+// better; over a photo of another place nothing stands out.
+TEST_F(Registration, TheIntensitiesStandOutAtTheTrueCameraAlone) {
+  const sim::Station& st = *station_;
+  for (int k : {1, 2}) {
+    const sim::Shot& shot = st.shots[size_t(k)];
+    const TsaiCamera truth = from_opencv(shot.truth).camera;
+    EXPECT_GT(intensity_contrast(st.scan, shot.image, truth), 1.05) << "photo " << k;
+    TsaiCamera off = truth;
+    const int mid = st.scan.cols / 2;
+    const double cell =
+        std::abs(st.scan.elevation_rad(0, mid) - st.scan.elevation_rad(st.scan.rows - 1, mid)) /
+        (st.scan.rows - 1);  // the scan's cells are about square
+    off.R = Eigen::AngleAxisd(3 * cell, Eigen::Vector3d::UnitX()).toRotationMatrix() * truth.R;
+    off.T = off.R * (truth.R.transpose() * truth.T);
+    const double turned = intensity_contrast(st.scan, shot.image, off);
+    EXPECT_GT(turned, 0);
+    EXPECT_LT(turned, 1.0) << "photo " << k;
+  }
+  sim::StationOptions o;
+  o.seed = 77;  // another place
+  o.photos = 2;
+  o.scene = sim::SceneKind::kFarmhouse;
+  const sim::Station other = sim::simulate_station(o);
+  const double elsewhere =
+      intensity_contrast(st.scan, other.shots[0].image, from_opencv(st.shots[1].truth).camera);
+  EXPECT_LT(elsewhere, 1.05);
+}
+
+// A camera the intensities confirm passes with half the gate's corner
+// matches; without the confirmation the same camera is refused for them,
+// and with fewer than half it is refused all the same.
+TEST_F(Registration, ACameraTheIntensitiesConfirmNeedsHalfTheCornerMatches) {
+  const sim::Station& st = *station_;
+  auto [shot, place, ro] = pan_start(1);
+  ASSERT_TRUE(place);
+  ro.pose_search_compare = false;  // one camera, the planar path's
+  ro.pose_search_fallback = false;
+  const RegistrationReport base = register_photo(st.scan, shot.image, *place, ro);
+  ASSERT_TRUE(base.success) << base.reason;
+  ASSERT_GE(base.edge_contrast, ro.gate_confirm_edge_contrast);
+  EXPECT_LT(base.intensity_contrast, 0) << "measured only where the gate needs it";
+  ro.gate_min_inliers = 2 * base.inliers;
+  const RegistrationReport confirmed = register_photo(st.scan, shot.image, *place, ro);
+  EXPECT_TRUE(confirmed.success) << confirmed.reason;
+  EXPECT_GE(confirmed.intensity_contrast, ro.gate_confirm_intensity_contrast);
+  EXPECT_NE(confirmed.reason.find("confirmed by the intensities"), std::string::npos)
+      << confirmed.reason;
+  ASSERT_TRUE(confirmed.camera);
+  EXPECT_LT(median_error(st.scan, shot.truth, *confirmed.camera), 2.0);
+  RegistrationOptions off = ro;
+  off.gate_confirm_intensity_contrast = 0;
+  const RegistrationReport unconfirmed = register_photo(st.scan, shot.image, *place, off);
+  EXPECT_FALSE(unconfirmed.success);
+  EXPECT_NE(unconfirmed.reason.find("too few inliers"), std::string::npos) << unconfirmed.reason;
+  ro.gate_min_inliers = 2 * base.inliers + 2;
+  const RegistrationReport too_few = register_photo(st.scan, shot.image, *place, ro);
+  EXPECT_FALSE(too_few.success);
+  EXPECT_NE(too_few.reason.find("too few inliers"), std::string::npos) << too_few.reason;
+}
+
 TEST_F(Registration, RefusesABlankPhoto) {
   const sim::Station& st = *station_;
   const sim::Shot& shot = st.shots[1];
