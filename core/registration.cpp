@@ -1597,6 +1597,9 @@ RegistrationReport register_photo_anywhere(const Scan& scan, const cv::Mat& phot
   RegistrationOptions options = given;
   if (!options.reflectance_edge_high)
     options.reflectance_edge_high = reflectance_edge_threshold(scan);
+  if (options.gate_confirm_intensity_contrast > 0)
+    options.gate_confirm_intensity_contrast = std::max(
+        options.gate_confirm_intensity_contrast, options.gate_confirm_intensity_contrast_anywhere);
   std::optional<RegistrationReport> best;
   const std::optional<double> focal = intrinsics           ? std::optional<double>(intrinsics->f)
                                       : options.tsai.prior ? options.tsai.prior->focal_px

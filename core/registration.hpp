@@ -180,6 +180,10 @@ struct RegistrationOptions {
   double gate_confirm_intensity_contrast = 1.05;
   double gate_confirm_edge_contrast = 1.3;
   double gate_confirm_inlier_fraction = 0.5;
+  // The intensity contrast asked of the places a search over the whole
+  // panorama found (register_photo_anywhere): of the many weighed one is
+  // kept, so a wrong place's chance to pass grows with their number.
+  double gate_confirm_intensity_contrast_anywhere = 1.08;
   // When the caller's prior gives the camera's rotation (a pan angle and the
   // rig's mount), a camera turned further from it than this fails the gate:
   // the rig is trusted to this much, as the pose search (about 5 degrees
