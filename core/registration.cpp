@@ -1032,6 +1032,22 @@ PoseSearch search_pose_on_edges(const Scan& scan, const cv::Mat& refl8, const cv
   return out;
 }
 
+// The camera turned about its centre by three cells (at the scan's cell
+// in photo pixels) in eight directions around its optical axis: the
+// neighbours the gate's contrasts weigh a camera against.
+std::array<TsaiCamera, 8> turned_three_cells(const Scan& scan, const TsaiCamera& cam) {
+  const double a = 3 * photo_pixels_per_cell(scan, cam) / cam.f;  // radians
+  std::array<TsaiCamera, 8> out;
+  for (int k = 0; k < 8; ++k) {
+    const double t = k * std::numbers::pi / 4;
+    TsaiCamera& c = out[size_t(k)] = cam;
+    const Eigen::Vector3d axis(std::cos(t), std::sin(t), 0);
+    c.R = Eigen::AngleAxisd(a, axis).toRotationMatrix() * cam.R;
+    c.T = c.R * (cam.R.transpose() * cam.T);
+  }
+  return out;
+}
+
 // The mutual information, in bits, of two 8-bit samples over a 32 x 32
 // joint histogram; -1 with under 100 pairs.
 double mutual_information(const std::vector<std::pair<uint8_t, uint8_t>>& ab) {
@@ -1090,16 +1106,9 @@ double intensity_contrast(const Scan& scan, const cv::Mat& refl8, const cv::Mat&
   };
   const double own = information(cam);
   if (own <= 0) return -1;
-  const double a = 3 * ppc / cam.f;  // three cells, in radians
   double best_turned = 0;
-  for (int k = 0; k < 8; ++k) {
-    const double t = k * std::numbers::pi / 4;
-    TsaiCamera c = cam;
-    c.R = Eigen::AngleAxisd(a, Eigen::Vector3d(std::cos(t), std::sin(t), 0)).toRotationMatrix() *
-          cam.R;
-    c.T = c.R * (cam.R.transpose() * cam.T);
+  for (const TsaiCamera& c : turned_three_cells(scan, cam))
     best_turned = std::max(best_turned, information(c));
-  }
   return best_turned > 0 ? own / best_turned : -1;
 }
 
@@ -1800,19 +1809,9 @@ double edge_contrast(const Scan& scan, const ReflectanceEdgeMaps& maps, const cv
     return sum / X.size();
   };
   const double s0 = score(cam);
-  const double a = 3 * ppc / cam.f;  // three cells, in radians
   double turned = 0;
-  int n = 0;
-  for (int k = 0; k < 8; ++k) {
-    const double t = k * std::numbers::pi / 4;
-    TsaiCamera c = cam;
-    const Eigen::Vector3d axis(std::cos(t), std::sin(t), 0);
-    c.R = Eigen::AngleAxisd(a, axis).toRotationMatrix() * cam.R;
-    c.T = c.R * (cam.R.transpose() * cam.T);
-    turned += score(c);
-    ++n;
-  }
-  return s0 > 1e-9 ? turned / n / s0 : -1;
+  for (const TsaiCamera& c : turned_three_cells(scan, cam)) turned += score(c);
+  return s0 > 1e-9 ? turned / 8 / s0 : -1;
 }
 
 }  // namespace
@@ -1988,15 +1987,15 @@ void finish_from_camera(const Scan& scan, const cv::Mat& refl8, const cv::Mat& v
   const double pp_offset = cam.principal_offset().norm();
   // The corner matches' and the edge distance's limits are waived for a
   // camera the intensities confirm (RegistrationOptions).
-  const bool sharp = rep.edge_contrast >= o.gate_sharp_edge_contrast;
-  const bool soft_pass = rep.inliers >= o.gate_min_inliers &&
-                         rep.inlier_coverage >= o.gate_min_coverage &&
-                         rep.rms_px <= o.gate_max_rms_px &&
-                         (agree.mean_capped <= o.gate_mean_edge_px ||
-                          (agree.mean_capped <= o.gate_mean_edge_sharp_px && sharp));
+  const bool few_inliers = rep.inliers < o.gate_min_inliers;
+  const bool small_cover = rep.inlier_coverage < o.gate_min_coverage;
+  const bool high_rms = rep.rms_px > o.gate_max_rms_px;
+  const bool far_edges =
+      agree.mean_capped > o.gate_mean_edge_px && !(agree.mean_capped <= o.gate_mean_edge_sharp_px &&
+                                                   rep.edge_contrast >= o.gate_sharp_edge_contrast);
   bool confirmed = false;
-  if (!soft_pass && o.gate_confirm_intensity_contrast > 0 &&
-      rep.edge_contrast >= o.gate_confirm_edge_contrast &&
+  if ((few_inliers || small_cover || high_rms || far_edges) &&
+      o.gate_confirm_intensity_contrast > 0 && rep.edge_contrast >= o.gate_confirm_edge_contrast &&
       rep.inliers >= o.gate_confirm_inlier_fraction * o.gate_min_inliers) {
     rep.intensity_contrast = intensity_contrast(scan, refl8, valid, photo_bgr, cam);
     confirmed = rep.intensity_contrast >= o.gate_confirm_intensity_contrast;
@@ -2011,21 +2010,20 @@ void finish_from_camera(const Scan& scan, const cv::Mat& refl8, const cv::Mat& v
     rep.reason = "the principal point is " + std::to_string(pp_offset) +
                  " px from the photo's centre (gate " +
                  std::to_string(o.gate_max_principal_offset * side) + " px)";
-  } else if (!confirmed && rep.inliers < o.gate_min_inliers) {
+  } else if (!confirmed && few_inliers) {
     rep.reason = "too few inliers (" + std::to_string(rep.inliers) + " < " +
                  std::to_string(o.gate_min_inliers) + ")";
-  } else if (!confirmed && rep.inlier_coverage < o.gate_min_coverage) {
+  } else if (!confirmed && small_cover) {
     rep.reason = "control points cover only " + std::to_string(int(100 * rep.inlier_coverage)) +
                  "% of the photo (gate " + std::to_string(int(100 * o.gate_min_coverage)) + "%)";
-  } else if (!confirmed && rep.rms_px > o.gate_max_rms_px) {
+  } else if (!confirmed && high_rms) {
     rep.reason = "reprojection rms " + std::to_string(rep.rms_px) + " px above the gate of " +
                  std::to_string(o.gate_max_rms_px) + " px";
   } else if (rep.edge_contrast >= 0 && rep.edge_contrast < o.gate_min_edge_contrast) {
     rep.reason = "the camera is no better than itself turned by three cells (edge contrast " +
                  std::to_string(rep.edge_contrast) + " < " +
                  std::to_string(o.gate_min_edge_contrast) + "): a photo of another place?";
-  } else if (!confirmed && agree.mean_capped > o.gate_mean_edge_px &&
-             !(agree.mean_capped <= o.gate_mean_edge_sharp_px && sharp)) {
+  } else if (!confirmed && far_edges) {
     rep.reason = "mean edge distance " + std::to_string(agree.mean_capped) +
                  " px above the gate of " + std::to_string(o.gate_mean_edge_px) + " px";
   } else if (med > o.gate_median_edge_px) {
